@@ -4,7 +4,7 @@ Seed: rx60-computed-torque-linear-nonlinear.txt, section III.  With Λ1 = 16 I, 
 
     K2 = -16 J(theta_eq),        K1 = -64 J(theta_eq) + (dG/dtheta)_eq,     theta_eq = 45° x 3.
 
-The model is :func:`robjax.plants.rx60.rx60_chain`; J is ``robjax.dynamics.mass_matrix`` and
+The model is :func:`robjax.plants._rx60.rx60_chain`; J is ``robjax.dynamics.mass_matrix`` and
 dG/dtheta is ``jax.jacfwd`` of ``robjax.dynamics.gravity``, both at theta_eq.  The loss is
 
     L(u) = w/2 sum_{K in K1, K2} sum_ij ((K_model - K_printed)_ij / 5e-5)^2 + 1/2 |u|^2,

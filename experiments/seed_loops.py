@@ -9,7 +9,7 @@
          PD:  k_P / (M s² + (b + k_D) s + k_P)
          PID: (k_P s + k_I) / (M s³ + (b + k_D) s² + k_P s + k_I)
      through ``robjax.design.step_response``, overlaid on ``robjax.simulate`` rollouts of
-     ``robjax.control`` laws on ``robjax.plants.single_joint``, where the loop is linear:
+     ``robjax.control`` laws on ``robjax.plants._single_joint``, where the loop is linear:
      PD + exact gravity compensation (``PDGravity`` with the true plant as model) and
      ``PID`` on the gravity-free joint (m = 0).  For a step, q̇_d = 0, so the derivative
      acts on −θ̇ and adds no zero.  Dashed: plain PD / PID on the joint *with* gravity
@@ -58,7 +58,7 @@ from robjax.control import PDGains as CtlPDGains  # noqa: E402
 from robjax.control import PDGravity, PID, PD  # noqa: E402
 from robjax.control import PIDGains as CtlPIDGains  # noqa: E402
 from robjax.metrics import step_info  # noqa: E402
-from robjax.plants.single_joint import single_joint  # noqa: E402
+from robjax.plants._single_joint import single_joint  # noqa: E402
 from robjax.simulate import simulate  # noqa: E402
 from functools import partial  # noqa: E402
 

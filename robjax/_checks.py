@@ -82,3 +82,21 @@ def check_vector(name: str, x, n: int):
     if not jnp.issubdtype(x.dtype, jnp.floating):
         x = x.astype(jnp.result_type(float))
     return x
+
+
+def square_matrix(name, A):
+    """A finite, non-empty square float matrix, or ValueError naming ``name``."""
+    A = as_float_array(name, A)
+    if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
+        raise ValueError(f"{name} must be a non-empty square matrix, got shape {tuple(A.shape)}")
+    require_finite(name, A)
+    return A
+
+
+def n_by_n_matrix(name, X, n):
+    """A finite (n, n) float matrix, or ValueError naming ``name``."""
+    X = as_float_array(name, X)
+    if X.shape != (n, n):
+        raise ValueError(f"{name} must have shape ({n}, {n}), got shape {tuple(X.shape)}")
+    require_finite(name, X)
+    return X

@@ -6,7 +6,7 @@ import pytest
 
 from robjax import dynamics as dyn
 from robjax.plants.base import Plant
-from robjax.plants.cartesian_parallel import CartesianParallel, cartesian_parallel
+from robjax.plants._cartesian_parallel import CartesianParallel, cartesian_parallel
 
 PHYS = dict(platform_mass=1.5, slider_mass=0.8, link_mass=0.4, distal_mass=0.3,
             link_com=0.11, link_inertia=2.5e-3, link_lengths=(0.25, 0.22))

@@ -11,7 +11,7 @@ from robjax import trajectory as tr
 from robjax.actuators import dc_motor
 from robjax.control import cascade as C
 from robjax.control.protocol import Measurement, Reference, Sum
-from robjax.plants.single_joint import single_joint
+from robjax.plants._single_joint import single_joint
 
 KR = 100.0
 MOTOR = dc_motor(Kr=KR)

@@ -19,10 +19,9 @@ from robjax.control.centralized import (
     PDFeedforward,
     PDGravity,
     PartialFeedbackLinearization,
-    equilibrium_design,
 )
 from robjax.control.protocol import Measurement, PDGains, Reference
-from robjax.design import PIDGains, computed_torque_gains
+from robjax.design import PIDGains, computed_torque_gains, equilibrium_design
 from robjax.plants import planar, scalar_nonlinear, single_joint
 from robjax.simulate import simulate_jit
 
@@ -268,7 +267,7 @@ def test_equilibrium_state_feedback_linearised_poles():
 def test_equilibrium_state_feedback_converges_locally():
     plant, q_eq = single_joint(b=0.0), jnp.array([0.5])  # the paper's design ignores friction
     gains = equilibrium_design(plant, q_eq, -8.0)  # paper: Λ1 = 16, Λ2 = 64
-    np.testing.assert_allclose(gains.K2, -plant.M * 16.0)
+    np.testing.assert_allclose(gains.k2, -plant.M * 16.0)
     law = EquilibriumStateFeedback(plant, q_eq)
     tr = simulate_jit(plant, law, gains, tj.setpoint(q_eq), (q_eq + 0.1, jnp.zeros(1)), dt=2e-3, steps=1500)
     assert float(jnp.max(jnp.abs(tr.q[-1] - q_eq))) < 1e-6

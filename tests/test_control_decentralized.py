@@ -8,10 +8,10 @@ from scipy.optimize import brentq
 from robjax import design
 from robjax import simulate as sim
 from robjax import trajectory as tr
-from robjax.control import pid as P
+from robjax import control as P
 from robjax.control import reference_compensation as RC
 from robjax.control.protocol import PD, Measurement, PDGains, Reference, Sum
-from robjax.plants.single_joint import single_joint
+from robjax.plants._single_joint import single_joint
 
 PLANT = single_joint()  # lee-meen408 lecture 10: M = 0.5, m = 1, r = 0.1, b = 0.1
 M, B, MGR = 0.5, 0.1, 1.0 * 9.81 * 0.1
@@ -37,7 +37,7 @@ def test_pd_with_gravity_rests_where_kp_e_equals_mgr_cos():
 def test_pid_removes_gravity_error_and_routh_bound():
     g = design.pid_gains(M, B, jnp.array([-3.0, -3.0, -3.0]))
     law = P.PID()
-    traj = _run(law, P.PIDGains(*g))
+    traj = _run(law, g)
     assert abs(float(traj.q[-1, 0]) - THD) < 1e-5
     kp, kd = 9.0, float(design.pd_critical_kd(M, B, 9.0))
     ki_max = float(design.pid_ki_max(M, B, kp, kd))  # (b + K_D) K_P / M = 76.3
@@ -56,7 +56,7 @@ LIMIT = 2.0  # N m, well below the initial PID demand K_P * 1 rad = 24 N m
 def _windup(mode, kb=0.0):
     g = design.pid_gains(M, B, jnp.array([-4.0, -4.0, -4.0]))
     law = P.pid(limit=LIMIT, anti_windup=mode)
-    traj = _run(law, P.PIDGains(*g, kb=jnp.asarray(kb)), ref=tr.setpoint(jnp.ones(1)), steps=1000)
+    traj = _run(law, g._replace(kb=jnp.asarray(kb)), ref=tr.setpoint(jnp.ones(1)), steps=1000)
     q = np.asarray(traj.q[:, 0])
     assert np.all(np.abs(np.asarray(traj.tau_command)) <= LIMIT + 1e-12)
     return q.max() - 1.0, float(np.abs(np.asarray(traj.log)).max()), abs(q[-1] - 1.0)

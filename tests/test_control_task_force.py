@@ -13,8 +13,8 @@ from robjax.control.task_space import (
     OperationalSpace, TaskComputedTorque, TaskGains, TaskVelocity, TaskVelocityGains,
     kinematic_rollout, pose_reference, pose_setpoint, task_error,
 )
-from robjax.plants.planar import planar
-from robjax.plants.puma560 import puma560
+from robjax.plants._planar import planar
+from robjax.plants._puma560 import puma560
 from robjax.simulate import simulate_jit
 
 P2 = planar(2)

@@ -42,20 +42,20 @@ def test_lecture10_printed_pd_example():
 def test_pd_gains_place_the_poles():
     zeta, wn = 0.6, 7.0
     g = pd_gains(M, B, zeta, wn)
-    roots = np.roots([M, float(g.KD) + B, float(g.KP)])
+    roots = np.roots([M, float(g.kd) + B, float(g.kp)])
     np.testing.assert_allclose(np.abs(roots), wn, rtol=1e-12)
     np.testing.assert_allclose(-roots.real / np.abs(roots), zeta, rtol=1e-12)
-    np.testing.assert_allclose(pd_damping(M, B, g.KP, g.KD), (zeta, wn), rtol=1e-12)
+    np.testing.assert_allclose(pd_damping(M, B, g.kp, g.kd), (zeta, wn), rtol=1e-12)
 
 
 def test_computed_torque_gains_melchiorri_example():
     # melchiorri inverse dynamics example: kp = 100, kd = 14 (omega_n = 10, delta = 0.7)
     g = computed_torque_gains(0.7, 10.0, n=1)
-    np.testing.assert_allclose(g.KP, [[100.0]])
-    np.testing.assert_allclose(g.KD, [[14.0]])
+    np.testing.assert_allclose(g.kp, [[100.0]])
+    np.testing.assert_allclose(g.kd, [[14.0]])
     g = computed_torque_gains(jnp.array([0.7, 1.0, 0.5]), jnp.array([10.0, 4.0, 2.0]))
-    np.testing.assert_allclose(g.KP, np.diag([100.0, 16.0, 4.0]))
-    np.testing.assert_allclose(g.KD, np.diag([14.0, 8.0, 2.0]))
+    np.testing.assert_allclose(g.kp, np.diag([100.0, 16.0, 4.0]))
+    np.testing.assert_allclose(g.kd, np.diag([14.0, 8.0, 2.0]))
     with pytest.raises(ValueError, match="pass n"):
         computed_torque_gains(0.7, 10.0)
     with pytest.raises(ValueError, match="zeta"):
@@ -85,10 +85,10 @@ def test_pid_gains_place_three_poles():
     np.testing.assert_allclose(np.sort_complex(np.roots(char)), np.sort_complex(poles), rtol=1e-12)
     # (s^2 + 2 zeta wn s + wn^2)(s + a) times M
     np.testing.assert_allclose(
-        [g.KD + B, g.KP, g.KI], [M * (2 * zeta * wn + a), M * (wn**2 + 2 * zeta * wn * a), M * wn**2 * a]
+        [g.kd + B, g.kp, g.ki], [M * (2 * zeta * wn + a), M * (wn**2 + 2 * zeta * wn * a), M * wn**2 * a]
     )
     assert bool(pid_stable(M, B, g))
-    assert float(g.KI) < float(pid_ki_max(M, B, g.KP, g.KD))
+    assert float(g.ki) < float(pid_ki_max(M, B, g.kp, g.kd))
 
 
 def test_pid_stability_region_matches_routh_and_roots():
@@ -96,7 +96,7 @@ def test_pid_stability_region_matches_routh_and_roots():
     KP = rng.uniform(-1, 10, 400)
     KD = rng.uniform(-1, 5, 400)
     KI = rng.uniform(-1, 40, 400)
-    gains = PIDGains(KP=jnp.asarray(KP), KI=jnp.asarray(KI), KD=jnp.asarray(KD))
+    gains = PIDGains(kp=jnp.asarray(KP), ki=jnp.asarray(KI), kd=jnp.asarray(KD))
     region = np.asarray(pid_stable(M, B, gains))
     char = pid_characteristic_polynomial(M, B, gains)
     by_routh = np.asarray(jax.vmap(routh)(char).stable)
@@ -109,28 +109,28 @@ def test_pid_stability_region_matches_routh_and_roots():
 def test_pid_ki_max_is_marginal():
     # at K_I = (b + K_D) K_P / M the cubic has a pair on the imaginary axis
     KP, KD = 4.0, 1.0
-    g = PIDGains(KP=KP, KI=pid_ki_max(M, B, KP, KD), KD=KD)
+    g = PIDGains(kp=KP, ki=pid_ki_max(M, B, KP, KD), kd=KD)
     res = routh(pid_characteristic_polynomial(M, B, g))
     assert int(res.n_imag) == 2 and int(res.n_rhp) == 0 and bool(res.marginal)
 
 
 def test_jit_vmap_grad_of_gain_designs():
     # pd_gains: d k_P / d omega_n = 2 M omega_n, d k_D / d zeta = 2 omega_n M
-    np.testing.assert_allclose(jax.grad(lambda w: pd_gains(M, B, 0.7, w).KP)(3.0), 2 * M * 3.0)
-    np.testing.assert_allclose(jax.grad(lambda z: pd_gains(M, B, z, 3.0).KD)(0.7), 2 * 3.0 * M)
+    np.testing.assert_allclose(jax.grad(lambda w: pd_gains(M, B, 0.7, w).kp)(3.0), 2 * M * 3.0)
+    np.testing.assert_allclose(jax.grad(lambda z: pd_gains(M, B, z, 3.0).kd)(0.7), 2 * 3.0 * M)
     g = jax.jit(jax.vmap(lambda w: pd_gains(M, B, 1.0, w)))(jnp.array([1.0, 2.0, 3.0]))
-    np.testing.assert_allclose(g.KP, M * np.array([1.0, 4.0, 9.0]))
+    np.testing.assert_allclose(g.kp, M * np.array([1.0, 4.0, 9.0]))
 
     def ki(zeta, wn, a):
         pair = -zeta * wn + 1j * wn * jnp.sqrt(1 - zeta**2)
-        return pid_gains(M, B, jnp.stack([pair, jnp.conj(pair), -a + 0j])).KI
+        return pid_gains(M, B, jnp.stack([pair, jnp.conj(pair), -a + 0j])).ki
 
     # K_I = M wn^2 a
     grads = jax.jit(jax.grad(ki, argnums=(0, 1, 2)))(0.7, 5.0, 3.0)
     np.testing.assert_allclose(grads, [0.0, 2 * M * 5.0 * 3.0, M * 25.0], atol=1e-12)
-    kp = jax.vmap(lambda p: pid_gains(M, B, p).KP)(-jnp.array([[1.0, 2.0, 3.0], [2.0, 2.0, 2.0]]))
+    kp = jax.vmap(lambda p: pid_gains(M, B, p).kp)(-jnp.array([[1.0, 2.0, 3.0], [2.0, 2.0, 2.0]]))
     np.testing.assert_allclose(kp, M * np.array([11.0, 12.0]))
-    dK = jax.jacobian(lambda w: computed_torque_gains(0.5, w).KD)(jnp.array([1.0, 2.0]))
+    dK = jax.jacobian(lambda w: computed_torque_gains(0.5, w).kd)(jnp.array([1.0, 2.0]))
     assert dK.shape == (2, 2, 2)
     np.testing.assert_allclose(dK[1, 1, 1], 1.0)
 

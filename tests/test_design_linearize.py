@@ -146,7 +146,7 @@ def test_rx60_linearisation_reproduces_the_paper():
     """Seed paper (rx60), eqs. 8-12 about theta_eq = 45 deg: A and B as printed.  The paper's
     J is slightly asymmetric in its (1,2)/(2,1) entries; the symmetric physical model takes
     their mean, which moves A[3,1] by 0.0076 and B by up to 3.4e-4 (documented in the fit)."""
-    from robjax.plants.rx60 import PAPER_A, PAPER_B, THETA_EQ, load_fit, rx60
+    from robjax.plants._rx60 import PAPER_A, PAPER_B, THETA_EQ, load_fit, rx60
 
     lin = design.linearize(rx60(), jnp.asarray(THETA_EQ))
     model = load_fit()["model"]

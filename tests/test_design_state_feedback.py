@@ -282,9 +282,9 @@ def test_equilibrium_gains_closed_loop_poles():
     for p in poles.reshape(-1):
         assert np.min(np.abs(ev - p)) < 1e-6
     # differentiable w.r.t. the pole (d K2 / d p = J for a double pole p: K2 = 2 p J)
-    dK2 = jax.jacobian(lambda p: equilibrium_gains(J, dGdq, p).K2)(-8.0)
+    dK2 = jax.jacobian(lambda p: equilibrium_gains(J, dGdq, p).k2)(-8.0)
     np.testing.assert_allclose(dK2, 2 * J, rtol=1e-12)
-    batch = jax.jit(jax.vmap(lambda p: equilibrium_gains(J, dGdq, p).K1))(jnp.array([-2.0, -8.0]))
+    batch = jax.jit(jax.vmap(lambda p: equilibrium_gains(J, dGdq, p).k1))(jnp.array([-2.0, -8.0]))
     np.testing.assert_allclose(batch[1], -64 * J + dGdq, rtol=1e-12)
 
 

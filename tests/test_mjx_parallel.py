@@ -12,7 +12,7 @@ from mujoco import mjx
 
 from robjax import dynamics as dyn
 from robjax.mjx.parallel import cartesian_parallel_mjcf, closed_chain_qpos
-from robjax.plants.cartesian_parallel import cartesian_parallel
+from robjax.plants._cartesian_parallel import cartesian_parallel
 
 Q0 = np.array([0.02, -0.015, 0.01])
 SLIDERS = [3, 6, 9]  # qpos of s1, s2, s3 (after the platform's px, py, pz)

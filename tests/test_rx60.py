@@ -6,7 +6,6 @@ symmetric: there the model holds the pair's mean and the residual is the documen
 The fit itself (experiments/fit_rx60.py) is not rerun here.
 """
 import dataclasses
-import importlib
 
 import jax
 import jax.numpy as jnp
@@ -15,7 +14,7 @@ import pytest
 
 from robjax import dynamics
 
-RX = importlib.import_module("robjax.plants.rx60")  # the module (robjax.plants.rx60 is the function)
+from robjax.plants import _rx60 as RX  # noqa: E402  (module internals: fit data, paper matrices)
 from robjax.plants.chain import SerialChain, triangle_inequality_violations
 
 PRINTED = 5e-5  # half of the last printed digit

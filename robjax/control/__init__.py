@@ -1,7 +1,9 @@
 """Control laws under one protocol (see :mod:`robjax.control.protocol`).
 
-Decentralized: :mod:`~robjax.control.pid` (P, PI, PID with anti-windup; the checked
-constructor is ``robjax.control.pid.pid``),
+Gains: one family in :mod:`~robjax.control.gains` (``PGains``, ``PDGains``, ``PIGains``,
+``PIDGains``, ``EquilibriumGains``; lower-case fields read by name), returned by
+:mod:`robjax.design`.
+Decentralized: P, PI, PID with anti-windup (``pid`` is the checked constructor),
 :mod:`~robjax.control.cascade` (Melchiorri's cascades on the DC-motor joint, state-variable
 filter, PIDD², pre-computed torque), :mod:`~robjax.control.reference_compensation`.
 Centralized: :mod:`~robjax.control.centralized` (PD + gravity, PD + feedforward, computed
@@ -44,15 +46,14 @@ from robjax.control.centralized import (
     PartialFeedbackLinearization,
     PDFeedforward,
     PDGravity,
-    equilibrium_design,
 )
 from robjax.control.force import ForceControl, ForceGains, predicted_force_error
-from robjax.control.pid import PI, PID, P, PGains, PIDGains, PIDState, PIGains
+from robjax.control._pid import PI, PID, P, PIDState, pid
+from robjax.control.gains import EquilibriumGains, PDGains, PGains, PIDGains, PIGains
 from robjax.control.protocol import (
     PD,
     ControlLaw,
     Measurement,
-    PDGains,
     Reference,
     Saturate,
     Sum,
@@ -91,7 +92,7 @@ from robjax.control.reference_compensation import (
 __all__ = [
     "PD", "ControlLaw", "Measurement", "PDGains", "Reference", "Saturate", "Sum",
     "apply_gain", "control_law", "saturate", "with_feedforward",
-    "P", "PI", "PID", "PGains", "PIGains", "PIDGains", "PIDState",
+    "P", "PI", "PID", "pid", "PGains", "PIGains", "PIDGains", "PIDState", "EquilibriumGains",
     "PositionCascade", "PositionVelocityCascade", "PositionVelocityAccelerationCascade",
     "PIDD2", "PIDD2Gains", "PrecomputedTorque", "StateVariableFilter",
     "StateVariableFilterGains", "state_variable_filter_matrices", "state_variable_filter_discrete",
@@ -101,7 +102,6 @@ __all__ = [
     "PDGravity", "PartialFeedbackLinearization", "PDFeedforward", "ComputedTorque",
     "IntegralComputedTorque", "IntegralState", "AccelerationFeedbackComputedTorque",
     "AccelerationFeedbackGains", "AccelerationState", "EquilibriumStateFeedback",
-    "equilibrium_design",
     "RobustGains", "RobustInverseDynamics", "RobustLog", "robust_inverse_dynamics", "ultimate_bound",
     "AdaptiveGains", "AdaptiveInverseDynamics", "AdaptiveState", "SlotineLi", "SlotineLiGains",
     "SlotineLiLog", "adaptive_inverse_dynamics", "slotine_li", "slotine_li_regressor",

@@ -5,9 +5,9 @@ field, separate from the true plant given to :func:`robjax.simulate.simulate`, s
 mismatch is first-class: build the law with a perturbed plant, ``vmap`` over a batch of
 models, or differentiate with respect to the model's parameters.  Notation: e = q_d − q,
 ė = q̇_d − q̇ (Taghirad's e_q), M̂, Ĉ, ĝ, n̂ = Ĉq̇ + ĝ + f̂ the model's mass matrix, Coriolis
-matrix, gravity and bias (``robjax.dynamics``).  Gains are NamedTuple pytrees unpacked by
-position, so ``robjax.control.PDGains(kp, kd)`` and ``robjax.design.PDGains(KP, KD)`` both
-work; each entry is a scalar, a per-joint vector or a matrix (see :func:`apply_gain`).
+matrix, gravity and bias (``robjax.dynamics``).  Gains are the one family of
+:mod:`robjax.control.gains` (what :mod:`robjax.design` returns), read by field name; each
+entry is a scalar, a per-joint vector or a matrix (see :func:`apply_gain`).
 
 * :class:`PDGravity` — PD + gravity compensation (melchiorri, "PD control with gravity
   compensation"; taghirad ch. 6, "Partial Feedback Linearization").
@@ -18,7 +18,7 @@ work; each entry is a scalar, a per-joint vector or a matrix (see :func:`apply_g
 * :class:`AccelerationFeedbackComputedTorque` — the rx60 paper's position, velocity and
   acceleration feedback computed torque (its eq. 22).
 * :class:`EquilibriumStateFeedback` — linear state feedback about an equilibrium
-  (rx60 paper eq. 16), with :func:`equilibrium_design` for its gains (eq. 17).
+  (rx60 paper eq. 16), with :func:`robjax.design.equilibrium_design` for its gains (eq. 17).
 """
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ import jax.numpy as jnp
 
 from robjax import dynamics as dyn
 from robjax.control.protocol import ControlLaw, _law, apply_gain
-from robjax.design.state_feedback import EquilibriumGains, equilibrium_gains
+from robjax.control.gains import EquilibriumGains, PDGains, PIDGains
 
 
 def _errors(measurement, reference):
@@ -38,7 +38,7 @@ def _errors(measurement, reference):
 
 
 def _pd(gains, e, ed):
-    kp, kd = gains
+    kp, kd = gains.kp, gains.kd
     return apply_gain(kp, e) + apply_gain(kd, ed)
 
 
@@ -55,7 +55,7 @@ class PDGravity(ControlLaw):
     K_P, K_D positive definite.  The same law is taghirad's "partial feedback
     linearization", τ = K_d ė_q + K_p e_q + ĝ(q): only gravity is cancelled.
 
-    Gains: ``(K_P, K_D)``.
+    Gains: :class:`robjax.control.PDGains`.
     """
 
     model: Any
@@ -82,7 +82,7 @@ class PDFeedforward(ControlLaw):
     f̂(q̇_d) included).  With an exact model and q ≈ q_d the error dynamics are
     M ë + K_D ė + K_P e = 0 (configuration dependent through M).
 
-    Gains: ``(K_P, K_D)``.
+    Gains: :class:`robjax.control.PDGains`.
     """
 
     model: Any
@@ -107,7 +107,7 @@ class ComputedTorque(ControlLaw):
     mismatch ë + K_D ė + K_P e = M̂⁻¹[(M − M̂) q̈ + (n − n̂)] (taghirad).  The rx60
     paper's eq. 21 is the set-point case, Λ1 = K_D, Λ2 = K_P.
 
-    Gains: ``(K_P, K_D)`` (e.g. :func:`robjax.design.computed_torque_gains`).
+    Gains: :class:`robjax.control.PDGains` (e.g. :func:`robjax.design.computed_torque_gains`).
     """
 
     model: Any
@@ -140,7 +140,7 @@ class IntegralComputedTorque(ControlLaw):
     instant t_k by the backward rectangle rule ∫e ← ∫e + e_k (t_k − t_{k−1}) before the
     torque is computed; the state's ``t`` starts at the first measurement's time.
 
-    Gains: ``(K_P, K_I, K_D)`` (the order of :class:`robjax.design.PIDGains`).
+    Gains: :class:`robjax.control.PIDGains` (``kp, ki, kd``; ``kb`` unused).
     """
 
     model: Any
@@ -150,7 +150,7 @@ class IntegralComputedTorque(ControlLaw):
         return IntegralState(jnp.zeros_like(q), jnp.asarray(measurement.t, q.dtype))
 
     def step(self, gains, state, measurement, reference):
-        kp, ki, kd = gains
+        kp, ki, kd = gains.kp, gains.ki, gains.kd
         e, ed = _errors(measurement, reference)
         integral = state.integral + e * (measurement.t - state.t)
         a = reference.qdd + apply_gain(kd, ed) + apply_gain(kp, e) + apply_gain(ki, integral)
@@ -165,9 +165,9 @@ class AccelerationFeedbackGains(NamedTuple):
     """Gains of :class:`AccelerationFeedbackComputedTorque`: K_P (Λ2), K_D (Λ1) and the
     weight K_A of the reference-model residual (the rx60 paper's identity, K_A = I)."""
 
-    KP: Any
-    KD: Any
-    KA: Any
+    kp: Any
+    kd: Any
+    ka: Any
 
 
 class AccelerationState(NamedTuple):
@@ -199,7 +199,7 @@ class AccelerationFeedbackComputedTorque(ControlLaw):
     acceleration feedback) and is stable only for −K_A in (0, 2M) per joint; K_A = −M̂
     makes it plain computed torque delayed by one period.
 
-    Gains: :class:`AccelerationFeedbackGains` ``(K_P, K_D, K_A)``.
+    Gains: :class:`AccelerationFeedbackGains` ``(kp, kd, ka)``.
     """
 
     model: Any
@@ -209,7 +209,7 @@ class AccelerationFeedbackComputedTorque(ControlLaw):
         return AccelerationState(qd, jnp.asarray(measurement.t, qd.dtype))
 
     def step(self, gains, state, measurement, reference):
-        kp, kd, ka = gains
+        kp, kd, ka = gains.kp, gains.kd, gains.ka
         e, ed = _errors(measurement, reference)
         if measurement.qdd is not None:
             qdd = measurement.qdd
@@ -233,31 +233,21 @@ class EquilibriumStateFeedback(ControlLaw):
         U = Ĝ(θ_eq) + K1 φ + K2 φ̇,     φ = θ − θ_eq,
 
     with K1 = −J(θ_eq) Λ2 + (∂G/∂θ)_eq, K2 = −J(θ_eq) Λ1 (eq. 17, see
-    :func:`equilibrium_design`), which makes the linearisation
+    :func:`robjax.design.equilibrium_design`), which makes the linearisation
     J φ̈ + (∂G/∂θ)_eq φ = K1 φ + K2 φ̇ obey φ̈ + Λ1 φ̇ + Λ2 φ = 0 (local convergence only).
     The reference is ignored: θ_eq is part of the design (the law's field ``q_eq``).
 
-    Gains: :class:`robjax.design.EquilibriumGains` ``(K1, K2)``.
+    Gains: :class:`robjax.control.EquilibriumGains` ``(k1, k2)``.
     """
 
     model: Any
     q_eq: Any
 
     def step(self, gains, state, measurement, reference):
-        K1, K2 = gains
+        K1, K2 = gains.k1, gains.k2
         phi = measurement.q - self.q_eq
         u = dyn.gravity(self.model, self.q_eq) + apply_gain(K1, phi) + apply_gain(K2, measurement.qd)
         return u, state
-
-
-def equilibrium_design(model, q_eq, poles) -> EquilibriumGains:
-    """K1, K2 of eq. 17 for ``model`` linearised at ``q_eq`` (J = M̂(θ_eq), ∂Ĝ/∂θ by
-    ``jax.jacfwd``); ``poles`` as in :func:`robjax.design.equilibrium_gains` (the paper:
-    −8, i.e. Λ1 = 16 I, Λ2 = 64 I).  Viscous friction is not part of the design."""
-    q_eq = jnp.asarray(q_eq)
-    J = dyn.mass_matrix(model, q_eq)
-    dGdq = jax.jacfwd(lambda q: dyn.gravity(model, q))(q_eq)
-    return equilibrium_gains(J, dGdq, poles)
 
 
 __all__ = [
@@ -271,5 +261,4 @@ __all__ = [
     "PDFeedforward",
     "PDGravity",
     "PartialFeedbackLinearization",
-    "equilibrium_design",
 ]

@@ -19,6 +19,8 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from robjax.control.gains import PDGains
+
 
 class Measurement(NamedTuple):
     """What the controller sees at a control instant (possibly noisy)."""
@@ -69,11 +71,6 @@ def _law(cls=None, *, data=(), meta=()):
 
 
 control_law = _law
-
-
-class PDGains(NamedTuple):
-    kp: Any
-    kd: Any
 
 
 @partial(_law, data=(), meta=())

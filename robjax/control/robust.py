@@ -29,7 +29,7 @@ import jax.numpy as jnp
 
 from robjax import dynamics as dyn
 from robjax.control.protocol import ControlLaw, _law
-from robjax.design.state_feedback import lyap
+from robjax.linalg import lyap
 
 
 def _as_matrix(K, n, dtype):

@@ -1,16 +1,16 @@
 """Analytic controller design and verification.
 
-* :mod:`~robjax.design.routh` — Routh–Hurwitz table (``routh``) with both special cases.
+* :mod:`~robjax.design._routh` — Routh–Hurwitz table (``routh``) with both special cases.
 * :mod:`~robjax.design.joint_gains` — single-joint PD/PID gains by pole placement,
   critical damping, the PID Routh–Hurwitz region, computed-torque gains (lee-meen408
   lecture 10; melchiorri "Inverse dynamics control").
 * :mod:`~robjax.design.cascade` — Melchiorri's DC-motor cascade designs (position,
   position+velocity, position+velocity+acceleration loops) with X_R, T_R and exact
   closed-loop transfer functions.
-* :mod:`~robjax.design.linearize` — open-loop (A, B) about an equilibrium (rx60 eqs. 8-12),
+* :mod:`~robjax.design._linearize` — open-loop (A, B) about an equilibrium (rx60 eqs. 8-12),
   controllability, closed-loop matrices and poles by ``jax.jacfwd`` (batched over plants).
 * :mod:`~robjax.design.siso` — root loci, step and impulse responses of SISO loops.
-* :mod:`~robjax.design.verify` — ``verify``: poles, margins, Routh, stable fraction and
+* :mod:`~robjax.design._verify` — ``verify``: poles, margins, Routh, stable fraction and
   rollout metrics side by side, the form every tuned result is published in.
 * :mod:`~robjax.design.state_feedback` — ``place`` (KNV robust pole placement), ``lqr`` /
   ``care`` (differentiable Riccati), ``lyap`` and the rx60 paper's ``equilibrium_gains``.
@@ -32,9 +32,8 @@ from robjax.design.cascade import (
     state_variable_filter_damping,
     state_variable_filter_gains,
 )
+from robjax.control.gains import EquilibriumGains, PDGains, PIDGains
 from robjax.design.joint_gains import (
-    PDGains,
-    PIDGains,
     computed_torque_gains,
     lambda_from_poles,
     pd_critical_kd,
@@ -46,7 +45,7 @@ from robjax.design.joint_gains import (
     pid_ki_max,
     pid_stable,
 )
-from robjax.design.linearize import (
+from robjax.design._linearize import (
     Linearization,
     PoleSummary,
     batched_closed_loop_poles,
@@ -59,10 +58,10 @@ from robjax.design.linearize import (
     pole_summary,
     sampled_closed_loop,
 )
-from robjax.design.routh import RouthResult, routh
+from robjax.design._routh import RouthResult, routh
 from robjax.design.siso import impulse_response, root_locus, roots, step_response
 from robjax.design.state_feedback import (
-    EquilibriumGains,
+    equilibrium_design,
     LQRResult,
     care,
     equilibrium_gains,
@@ -71,7 +70,7 @@ from robjax.design.state_feedback import (
     place,
 )
 
-from robjax.design.verify import Verification, cvar, format_report, verify
+from robjax.design._verify import Verification, cvar, format_report, verify
 
 __all__ = [
     "Linearization", "PoleSummary", "batched_closed_loop_poles", "closed_loop_matrix",
@@ -92,6 +91,7 @@ __all__ = [
     "closed_loop",
     "computed_torque_gains",
     "dc_motor_joint",
+    "equilibrium_design",
     "equilibrium_gains",
     "lambda_from_poles",
     "lqr",

@@ -23,28 +23,12 @@ respect to all of its arguments.  Value checks (finite, positive) run only eager
 """
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from robjax._checks import as_float_array, is_concrete, require_finite, require_positive
-
-
-class PDGains(NamedTuple):
-    """Proportional and derivative gains (scalars, vectors or diagonal matrices)."""
-
-    KP: jax.Array
-    KD: jax.Array
-
-
-class PIDGains(NamedTuple):
-    """Proportional, integral and derivative gains of τ = K_P θ_e + K_I ∫θ_e + K_D θ̇_e."""
-
-    KP: jax.Array
-    KI: jax.Array
-    KD: jax.Array
+from robjax.control.gains import PDGains, PIDGains
 
 
 def _scalarish(name, x, *, positive=False, nonnegative=False):
@@ -195,7 +179,7 @@ def pid_gains(M, b, poles) -> PIDGains:
     s1 = jnp.real(p1 + p2 + p3)
     s2 = jnp.real(p1 * p2 + p1 * p3 + p2 * p3)
     s3 = jnp.real(p1 * p2 * p3)
-    return PIDGains(KP=M * s2, KI=-M * s3, KD=-M * s1 - b)
+    return PIDGains(kp=M * s2, ki=-M * s3, kd=-M * s1 - b)
 
 
 def pid_ki_max(M, b, KP, KD):
@@ -210,12 +194,12 @@ def pid_stable(M, b, gains: PIDGains):
 
     Returns a boolean array (broadcast over the gains); jit/vmap compatible.
     """
-    KP, KI, KD = gains
+    KP, KI, KD = gains.kp, gains.ki, gains.kd
     return (KD + b > 0) & (KP > 0) & (KI > 0) & (KI < pid_ki_max(M, b, KP, KD))
 
 
 def pid_characteristic_polynomial(M, b, gains: PIDGains):
     """Coefficients [M, b + K_D, K_P, K_I] of the PID joint loop's characteristic cubic."""
-    KP, KI, KD = gains
+    KP, KI, KD = gains.kp, gains.ki, gains.kd
     M, b = jnp.asarray(M), jnp.asarray(b)
     return jnp.stack(jnp.broadcast_arrays(M, b + KD, KP, KI), axis=-1)

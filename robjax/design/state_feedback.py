@@ -8,7 +8,8 @@
 * :func:`lyap` — P with AᵀP + PA = −Q (taghirad ch. 6, robust / adaptive inverse
   dynamics: "Use Lyapunov matrix equation AᵀP + PA = −Q").
 * :func:`equilibrium_gains` — the rx60 paper's linear control about an equilibrium,
-  V = K1 φ + K2 φ̇ with K1 = −J Λ2 + ∂G/∂θ, K2 = −J Λ1 (its eq. 17).
+  V = K1 φ + K2 φ̇ with K1 = −J Λ2 + ∂G/∂θ, K2 = −J Λ1 (its eq. 17), and
+  :func:`equilibrium_design` computing J and ∂G/∂θ from a plant model.
 
 All are pure JAX (``jit``/``vmap``) and differentiable.  Value checks (finite, shapes,
 R positive definite, controllability, pole multiplicity) run only when the arguments
@@ -25,18 +26,15 @@ import numpy as np
 from jax import lax
 
 from robjax._checks import as_float_array, is_concrete, require_finite
+from robjax._checks import square_matrix as _square
+from robjax._checks import n_by_n_matrix as _n_by_n
+from robjax.control.gains import EquilibriumGains
+from robjax.linalg import lyap, solve_lyapunov
+from robjax import dynamics as dyn
 from robjax.design.joint_gains import lambda_from_poles
 
 
 # ----------------------------------------------------------------------------- checks
-
-
-def _square(name, A):
-    A = as_float_array(name, A)
-    if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
-        raise ValueError(f"{name} must be a non-empty square matrix, got shape {tuple(A.shape)}")
-    require_finite(name, A)
-    return A
 
 
 def _input_matrix(B, n):
@@ -47,15 +45,6 @@ def _input_matrix(B, n):
         raise ValueError(f"B must have shape ({n}, m) with m >= 1, got shape {tuple(B.shape)}")
     require_finite("B", B)
     return B
-
-
-def _n_by_n(name, X, n):
-    """A finite (n, n) float matrix, or ValueError naming ``name``."""
-    X = as_float_array(name, X)
-    if X.shape != (n, n):
-        raise ValueError(f"{name} must have shape ({n}, {n}), got shape {tuple(X.shape)}")
-    require_finite(name, X)
-    return X
 
 
 def _symmetric(name, X, n, *, definite: bool, semi: bool = False):
@@ -95,39 +84,6 @@ def _sym(X):
 
 
 # ----------------------------------------------------------------------------- Lyapunov
-
-
-@jax.jit
-def _lyap_solve(A, Q):
-    """Solve AᵀP + PA = −Q by the Kronecker form (I⊗Aᵀ + Aᵀ⊗I) vec P = −vec Q (row-major vec)."""
-    n = A.shape[0]
-    eye = jnp.eye(n, dtype=A.dtype)
-    L = jnp.kron(A.T, eye) + jnp.kron(eye, A.T)
-    return jnp.linalg.solve(L, -Q.reshape(-1)).reshape(n, n)
-
-
-def lyap(A, Q):
-    """P solving the continuous Lyapunov equation AᵀP + PA = −Q.
-
-    The solution is unique iff λ_i(A) + λ_j(A) ≠ 0 for all i, j; for Hurwitz A and
-    Q = Qᵀ > 0, P = Pᵀ > 0 and V = xᵀPx is a Lyapunov function (taghirad ch. 6, robust
-    inverse dynamics: "If ∃ a symmetric positive definite matrix P for any symmetric
-    positive definite Q such that AᵀP + PA = −Q, the linear subsystem is stable").
-
-    Solved as one linear system in the n² unknowns (exact, differentiable by JAX's
-    linear-solve rules; cost O(n⁶), meant for the small state dimensions of a
-    manipulator's joints).  Note the convention: ``scipy.linalg.solve_continuous_lyapunov(A.T, -Q)``.
-    """
-    A = _square("A", A)
-    n = A.shape[0]
-    Q = _n_by_n("Q", Q, n)
-    if is_concrete(A):
-        ev = np.linalg.eigvals(np.asarray(A, dtype=float))
-        gap = np.abs(ev[:, None] + ev[None, :]).min()
-        if gap <= 1e-10 * max(1.0, np.abs(ev).max()):
-            raise ValueError(f"A has eigenvalues with λ_i + λ_j = 0 ({ev}); the Lyapunov equation is singular")
-    dtype = jnp.result_type(A, Q)
-    return _lyap_solve(A.astype(dtype), Q.astype(dtype))
 
 
 # ----------------------------------------------------------------------------- Riccati
@@ -172,7 +128,7 @@ def _care_solve(A, B, Q, R, refine=3):
     P = _sym(jnp.linalg.lstsq(lhs, rhs)[0])
     # Newton–Kleinman refinement: (A − SP_k)ᵀ P + P (A − SP_k) = −(Q + P_k S P_k)
     for _ in range(refine):
-        P = _sym(_lyap_solve(A - S @ P, Q + P @ S @ P))
+        P = _sym(solve_lyapunov(A - S @ P, Q + P @ S @ P))
     return P
 
 
@@ -195,7 +151,7 @@ def _care_tangent(A, B, Q, R, P, dA, dB, dQ, dR):
     Acl = A - B @ RiBt @ P
     dS = dB @ RiBt + RiBt.T @ dB.T - RiBt.T @ dR @ RiBt
     rhs = dA.T @ P + P @ dA - P @ dS @ P + dQ
-    return _sym(_lyap_solve(Acl, rhs))
+    return _sym(solve_lyapunov(Acl, rhs))
 
 
 def _check_stabilising(A, B, P, K):
@@ -434,13 +390,6 @@ def place(A, B, poles, *, sweeps: int = 20):
 # ----------------------------------------------------------------------------- rx60 linear control
 
 
-class EquilibriumGains(NamedTuple):
-    """Position and velocity gains of V = K1 φ + K2 φ̇ (rx60 paper, eq. 16–17)."""
-
-    K1: jax.Array
-    K2: jax.Array
-
-
 def equilibrium_gains(J, dGdq, poles) -> EquilibriumGains:
     """Linear control about an equilibrium, rx60 paper "Linear control law synthesis".
 
@@ -469,4 +418,15 @@ def equilibrium_gains(J, dGdq, poles) -> EquilibriumGains:
     lam1, lam2 = lambda_from_poles(p, n)
     dtype = jnp.result_type(J, dGdq, lam1)
     J, dGdq = J.astype(dtype), dGdq.astype(dtype)
-    return EquilibriumGains(K1=-J * lam2[None, :] + dGdq, K2=-J * lam1[None, :])
+    return EquilibriumGains(k1=-J * lam2[None, :] + dGdq, k2=-J * lam1[None, :])
+
+
+def equilibrium_design(model, q_eq, poles) -> EquilibriumGains:
+    """k1, k2 of eq. 17 for ``model`` linearised at ``q_eq`` (J = M̂(θ_eq), ∂Ĝ/∂θ by
+    ``jax.jacfwd``); ``poles`` as in :func:`equilibrium_gains` (the paper: −8, i.e.
+    Λ1 = 16 I, Λ2 = 64 I).  Viscous friction is not part of the design.  The gains of
+    :class:`robjax.control.EquilibriumStateFeedback`."""
+    q_eq = jnp.asarray(q_eq)
+    J = dyn.mass_matrix(model, q_eq)
+    dGdq = jax.jacfwd(lambda q: dyn.gravity(model, q))(q_eq)
+    return equilibrium_gains(J, dGdq, poles)

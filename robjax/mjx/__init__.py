@@ -10,6 +10,13 @@ parameter variations.
 Enable ``jax_enable_x64`` before building an MjxPlant for float64 (``mjx.put_model`` keeps
 the dtype of the moment).
 """
+import contextlib as _contextlib
+import io as _io
+
+# MuJoCo prints "Failed to import warp" on stdout when its optional GPU backend is absent;
+# keep those lines off the user's terminal.
+with _contextlib.redirect_stdout(_io.StringIO()):
+    from mujoco import mjx as _mjx  # noqa: F401
 from robjax.mjx.mjcf import SHIPPED, chain_to_mjcf, model_path, single_joint_to_mjcf, to_mjcf
 from robjax.mjx.plant import (
     MjxPlant,

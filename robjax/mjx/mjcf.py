@@ -213,7 +213,7 @@ def chain_to_mjcf(chain, *, timestep: float = 1e-3, integrator: str = "Euler",
 
 def single_joint_to_mjcf(plant, *, timestep: float = 1e-3, integrator: str = "Euler",
                          name: str = "single_joint") -> str:
-    """MJCF of :class:`robjax.plants.single_joint.SingleJoint`: a hinge about z, gravity -g y,
+    """MJCF of :class:`robjax.plants._single_joint.SingleJoint`: a hinge about z, gravity -g y,
     the mass m at (r, 0, 0) (so the gravity torque is m g r cos q) and the remaining inertia
     M - m r^2 about the centre of mass (so the inertia about the joint is M); viscous b."""
     M, m, r, b, gv = (float(np.asarray(x)) for x in (plant.M, plant.m, plant.r, plant.b, plant.g))
@@ -233,7 +233,7 @@ def single_joint_to_mjcf(plant, *, timestep: float = 1e-3, integrator: str = "Eu
 def to_mjcf(plant, **kwargs) -> str:
     """MJCF of an analytic plant: a :class:`SerialChain` or a :class:`SingleJoint`."""
     from robjax.plants.chain import SerialChain
-    from robjax.plants.single_joint import SingleJoint
+    from robjax.plants._single_joint import SingleJoint
 
     if isinstance(plant, SerialChain):
         return chain_to_mjcf(plant, **kwargs)
@@ -246,7 +246,7 @@ def _shipped_plants():
     """The analytic plants whose MJCF ships in ``robjax/models`` (Coulomb friction zeroed:
     see the module docstring)."""
     from robjax.plants import planar, puma560, single_joint
-    from robjax.plants.rx60 import rx60
+    from robjax.plants._rx60 import rx60
 
     return {
         "single_joint": single_joint(),

@@ -1,4 +1,4 @@
-"""The 3-PRRR Cartesian parallel manipulator (:mod:`robjax.plants.cartesian_parallel`) as a
+"""The 3-PRRR Cartesian parallel manipulator (:mod:`robjax.plants._cartesian_parallel`) as a
 closed kinematic chain in MuJoCo: a translating platform, three open limbs, and three
 ``<equality><connect>`` constraints closing the loops.
 
@@ -60,7 +60,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robjax.plants.cartesian_parallel import _U, _V, chapter_coefficients
+from robjax.plants._cartesian_parallel import _U, _V, chapter_coefficients
 
 _PHYSICAL_DEFAULTS = dict(platform_mass=1.5, slider_mass=0.8, link_mass=0.4, distal_mass=0.3,
                           link_com=None, link_inertia=None, g=9.81)
@@ -117,7 +117,7 @@ def closed_chain_qpos(plant, q):
 def cartesian_parallel_mjcf(plant, *, timestep: float = 1e-4, integrator: str = "Euler",
                             placeholder: float = 1e-8, solimp: float = 0.9999,
                             name: str = "cartesian_parallel", **physical) -> str:
-    """Closed-chain MJCF of a :class:`robjax.plants.cartesian_parallel.CartesianParallel`
+    """Closed-chain MJCF of a :class:`robjax.plants._cartesian_parallel.CartesianParallel`
     (concrete parameters).  ``physical``: the ``cartesian_parallel`` mass arguments the plant
     was built from (default its defaults; checked against A, B, C, E).  See the module
     docstring for the bodies, joints and constraints."""
@@ -190,7 +190,7 @@ def write_shipped(path=None):
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from robjax.plants.cartesian_parallel import cartesian_parallel
+    from robjax.plants._cartesian_parallel import cartesian_parallel
 
     out = pathlib.Path(path) if path else pathlib.Path(__file__).parents[1] / "models" / "cartesian_parallel.xml"
     out.write_text(cartesian_parallel_mjcf(cartesian_parallel()), encoding="utf-8")

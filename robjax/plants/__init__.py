@@ -11,13 +11,13 @@ its source.
 * :func:`serial_chain` - any DH chain
 """
 from robjax.plants.base import Plant
-from robjax.plants.cartesian_parallel import CartesianParallel, cartesian_parallel
+from robjax.plants._cartesian_parallel import CartesianParallel, cartesian_parallel
 from robjax.plants.chain import SerialChain, serial_chain
-from robjax.plants.planar import planar
-from robjax.plants.puma560 import puma560
-from robjax.plants.rx60 import rx60
-from robjax.plants.scalar_nonlinear import ScalarNonlinear, scalar_nonlinear
-from robjax.plants.single_joint import SingleJoint, single_joint
+from robjax.plants._planar import planar
+from robjax.plants._puma560 import puma560
+from robjax.plants._rx60 import rx60
+from robjax.plants._scalar_nonlinear import ScalarNonlinear, scalar_nonlinear
+from robjax.plants._single_joint import SingleJoint, single_joint
 
 __all__ = [
     "Plant", "SerialChain", "serial_chain", "planar", "puma560", "rx60", "ScalarNonlinear",

@@ -15,8 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from robjax import metrics
-from robjax.design.linearize import closed_loop_poles, match_poles, sampled_closed_loop
-from robjax.design.routh import routh
+from robjax.design._linearize import closed_loop_poles, match_poles, sampled_closed_loop
+from robjax.design._routh import routh
 
 
 class Verification(NamedTuple):

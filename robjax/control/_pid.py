@@ -24,9 +24,9 @@ control period h_k = t_k - t_{k-1} (exact for a zero-order-held rate):
 
 Storing I (not the integral of e) keeps the output bumpless when K_I changes.  The limit
 is a field of the law (the law must know it to stop winding up); ``limit=None`` means no
-saturation and no anti-windup.  Gains are NamedTuple pytrees of scalars, per-joint vectors
-or matrices (:func:`robjax.control.protocol.apply_gain`); ``robjax.design.PIDGains`` converts
-with ``PIDGains(*design_gains)`` (same field order K_P, K_I, K_D).
+saturation and no anti-windup.  Gains are :mod:`robjax.control.gains` pytrees of scalars,
+per-joint vectors or matrices (:func:`robjax.control.protocol.apply_gain`), the type that
+:func:`robjax.design.pid_gains` returns.
 """
 from __future__ import annotations
 
@@ -35,27 +35,11 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
+from robjax.control.gains import PGains, PIDGains, PIGains
 from robjax.control.protocol import ControlLaw, _law, apply_gain
 
 _DERIVATIVE = ("error", "measurement")
 _ANTI_WINDUP = ("none", "clamping", "back_calculation")
-
-
-class PGains(NamedTuple):
-    kp: Any
-
-
-class PIGains(NamedTuple):
-    kp: Any
-    ki: Any
-    kb: Any = 0.0  # back-calculation gain (used only with anti_windup="back_calculation")
-
-
-class PIDGains(NamedTuple):
-    kp: Any
-    ki: Any
-    kd: Any
-    kb: Any = 0.0  # back-calculation gain (used only with anti_windup="back_calculation")
 
 
 class PIDState(NamedTuple):

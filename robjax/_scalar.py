@@ -1,0 +1,122 @@
+"""Trace-time scalar algebra with structural zeros, for unrolled small-n kernels.
+
+The fast paths (:mod:`robjax.plants._unrolled`, :mod:`robjax._ldlt`) write rigid-body
+algorithms as straight-line code over *scalars*: each quantity is either a JAX scalar (a
+batch vector once ``vmap`` adds the batch axis) or a Python ``float``.  A Python float is a
+constant known at trace time; ``0.0`` and ``1.0`` are pruned (``0 * x = 0``, ``1 * x = x``,
+``0 + x = x``), so structural zeros (the joint axis z = (0, 0, 1), a massless link, a DH
+parameter that is exactly zero in a constant plant) cost nothing in the compiled graph.  XLA
+cannot do this itself: ``x * 0`` is not ``0`` under IEEE rules (NaN, inf), so it keeps it.
+
+Every operation is elementwise, so the whole graph fuses into one loop over the batch.
+Vectors are 3-tuples, matrices 3-tuples of rows.
+"""
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+
+
+def is_zero(x) -> bool:
+    return type(x) is float and x == 0.0
+
+
+def is_one(x) -> bool:
+    return type(x) is float and x == 1.0
+
+
+def mul(a, b):
+    if is_zero(a) or is_zero(b):
+        return 0.0
+    if is_one(a):
+        return b
+    if is_one(b):
+        return a
+    return a * b
+
+
+def add(*xs):
+    out = 0.0
+    for x in xs:
+        if is_zero(x):
+            continue
+        out = x if is_zero(out) else out + x
+    return out
+
+
+def neg(a):
+    return 0.0 if is_zero(a) else -a
+
+
+def sub(a, b):
+    return add(a, neg(b))
+
+
+def cos(x):
+    return math.cos(x) if type(x) is float else jnp.cos(x)
+
+
+def sin(x):
+    return math.sin(x) if type(x) is float else jnp.sin(x)
+
+
+def vadd(*vs):
+    return tuple(add(*c) for c in zip(*vs))
+
+
+def vsub(a, b):
+    return tuple(sub(x, y) for x, y in zip(a, b))
+
+
+def vscale(s, v):
+    return tuple(mul(s, x) for x in v)
+
+
+def dot(a, b):
+    return add(*(mul(x, y) for x, y in zip(a, b)))
+
+
+def cross(a, b):
+    return (
+        sub(mul(a[1], b[2]), mul(a[2], b[1])),
+        sub(mul(a[2], b[0]), mul(a[0], b[2])),
+        sub(mul(a[0], b[1]), mul(a[1], b[0])),
+    )
+
+
+def matvec(A, v):
+    return tuple(dot(row, v) for row in A)
+
+
+def matmul(A, B):
+    cols = tuple(zip(*B))
+    return tuple(tuple(dot(row, c) for c in cols) for row in A)
+
+
+def transpose(A):
+    return tuple(zip(*A))
+
+
+def sym(I6):
+    """Symmetric 3x3 from (xx, xy, xz, yy, yz, zz)."""
+    xx, xy, xz, yy, yz, zz = I6
+    return ((xx, xy, xz), (xy, yy, yz), (xz, yz, zz))
+
+
+def sym6(I):
+    """(xx, xy, xz, yy, yz, zz) of a symmetric 3x3."""
+    return (I[0][0], I[0][1], I[0][2], I[1][1], I[1][2], I[2][2])
+
+
+def constant(x, snap: float = 0.0):
+    """A concrete scalar as a Python float (pruned when 0 or 1; values within ``snap`` of
+    0 or +-1 are snapped, e.g. cos(pi/2) = 6e-17 -> 0); a traced one unchanged."""
+    if type(x) is float:
+        v = x
+    else:
+        return x
+    for target in (0.0, 1.0, -1.0):
+        if abs(v - target) <= snap:
+            return target
+    return v

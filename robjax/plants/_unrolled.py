@@ -1,0 +1,293 @@
+"""Fast path for :class:`robjax.plants.SerialChain`: RNEA and CRBA unrolled over the links at
+trace time, in link-local coordinates, as elementwise scalar code.
+
+The reference implementation (``SerialChain.rigid_inverse_dynamics`` / ``mass_matrix``) works
+in world coordinates with arrays over the links (cumulative sums, 3x3 and 6x6 einsums).  That
+is compact but compiles into many small kernels, and under ``vmap`` every (n, 3, 3) array is
+a strided batch of tiny matrices.  Here the number of joints n and the joint types are static,
+so each link is written out once: every quantity is a scalar (a batch vector under ``vmap``)
+and the whole step is one fusible elementwise graph (:mod:`robjax._scalar`, which also prunes
+structural zeros).
+
+**Joint frames.** Both DH conventions are rewritten as one chain of *joint frames* J_i whose
+z axis is joint i's axis:
+
+    J_i = J_{i-1} Rx(alpha') Tx(a') Rz(theta_i) Tz(d_i),     J_0 = base,
+
+with (a', alpha') = (a_i, alpha_i) for modified DH (J_i = F_i, Craig) and (a_{i-1},
+alpha_{i-1}) for standard DH (J_i = F_{i-1} Rz Tz, so F_i = J_i Tx(a_i) Rx(alpha_i); a'_1 =
+alpha'_1 = 0).  The parent-to-child rotation and the child origin in the parent are
+
+    R_i = Rx(alpha') Rz(theta_i),   p_i = (a', -sin(alpha') d_i, cos(alpha') d_i).
+
+Each link's barycentric parameters (m, h = m c, I_O about the frame origin; payload lumped
+into the last link) are moved once from F_i into J_i (:func:`to_parent`).  Only the
+gravity direction of the base pose matters: a_0 = -R_base^T g.
+
+**RNEA** (Luh, Walker & Paul 1980; Featherstone, *Rigid Body Dynamics Algorithms* (2008)
+table 5.1, Pinocchio ``rnea``), in J_i coordinates with z = (0, 0, 1):
+
+    omega_i  = R_i^T omega_{i-1} + z qd_i                                   [R]
+    omegad_i = R_i^T omegad_{i-1} + z qdd_i + (R_i^T omega_{i-1}) x z qd_i  [R]
+    a_i      = R_i^T (a_{i-1} + omegad_{i-1} x p_i + omega_{i-1} x (omega_{i-1} x p_i))
+               + [P] 2 omega_i x z qd_i + z qdd_i
+    f_i = m a_i + omegad_i x h + omega_i x (omega_i x h) + R_{i+1} f_{i+1}
+    n_i = I_O omegad_i + omega_i x I_O omega_i + h x a_i
+          + R_{i+1} n_{i+1} + p_{i+1} x R_{i+1} f_{i+1}
+    tau_i = z . n_i [R]  or  z . f_i [P],   plus the armature G_i^2 Jm_i qdd_i.
+
+**CRBA** (Walker & Orin 1982; Featherstone table 6.2, Pinocchio ``crba``): composite inertias
+I^c_i = I_i + X_{i+1} I^c_{i+1} (:func:`to_parent`), then for each i the spatial force
+F = I^c_i S_i (S = [z; 0] revolute, [0; z] prismatic) is carried to the root,
+M_ji = S_j . F in J_j, and the armature is added on the diagonal.
+
+Numbers equal the reference implementation to rounding (tests/test_fast_paths.py, 1e-10 in
+float64, values and gradients, for every plant).
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from robjax import _scalar as s
+from robjax._checks import is_concrete
+
+_SNAP = 1e-12  # cos(pi/2) = 6e-17 in a constant plant is a structural zero
+
+
+def _leaf(x):
+    """A plant leaf as float64 NumPy when concrete (constant-folded and pruned at trace
+    time), else the tracer."""
+    return np.asarray(x, dtype=np.float64) if is_concrete(x) else x
+
+
+def _at(x, *idx):
+    return float(x[idx]) if isinstance(x, np.ndarray) else x[idx]
+
+
+def rotation(ca, sa, ct, st):
+    """R = Rx(alpha) Rz(theta) from the cosines and sines."""
+    return (
+        (ct, s.neg(st), 0.0),
+        (s.mul(ca, st), s.mul(ca, ct), s.neg(sa)),
+        (s.mul(sa, st), s.mul(sa, ct), ca),
+    )
+
+
+def rotate_sym(R, I):
+    """R I R^T for symmetric I (3x3 tuples), upper triangle computed once."""
+    T = [s.matvec(I, R[j]) for j in range(3)]  # I r_j
+    out = [[None] * 3 for _ in range(3)]
+    for i in range(3):
+        for j in range(i, 3):
+            out[i][j] = out[j][i] = s.dot(R[i], T[j])
+    return tuple(tuple(r) for r in out)
+
+
+def to_parent(R, p, m, h, I):
+    """Barycentric parameters (m, h = m c, I_O) of a body given in a child frame, expressed in
+    the parent frame whose child origin sits at p with rotation R (parallel-axis theorem
+    without dividing by m):  h' = R h + m p,
+    I' = R I R^T + (m p.p + 2 p.Rh) E - m p p^T - p (Rh)^T - (Rh) p^T."""
+    hr = s.matvec(R, h)
+    Ir = rotate_sym(R, I)
+    diag = s.add(s.mul(m, s.dot(p, p)), s.mul(2.0, s.dot(p, hr)))
+    out = [[None] * 3 for _ in range(3)]
+    for i in range(3):
+        for j in range(i, 3):
+            v = s.sub(Ir[i][j], s.add(s.mul(m, s.mul(p[i], p[j])), s.mul(p[i], hr[j]), s.mul(hr[i], p[j])))
+            out[i][j] = out[j][i] = s.add(v, diag) if i == j else v
+    return m, s.vadd(hr, s.vscale(m, p)), tuple(tuple(r) for r in out)
+
+
+def link_data(chain):
+    """Per-joint static structure and parameters in joint frames (module docstring):
+    a list of dicts (rev, ca, sa, a, d, offset, theta, m, h, I, arm) and the base-frame
+    acceleration a_0 = -R_base^T g.  Constant plants give Python floats (pruned)."""
+    n = chain.dof
+    L = {k: _leaf(getattr(chain, k)) for k in (
+        "a", "d", "alpha", "offset", "theta", "mass", "com", "inertia", "motor_inertia",
+        "gear_ratio", "gravity_vector", "payload_mass", "payload_com", "payload_inertia", "base")}
+
+    def vec(x, i=None):
+        return tuple(s.constant(_at(x, i, k) if i is not None else _at(x, k)) for k in range(3))
+
+    def mat(x, i=None):
+        return tuple(tuple(s.constant(_at(x, i, r, c) if i is not None else _at(x, r, c))
+                           for c in range(3)) for r in range(3))
+
+    def about_origin(m, c, Ic):
+        """(m, h = m c, I_O = I_c + m (|c|^2 E - c c^T))."""
+        h = s.vscale(m, c)
+        cc = s.dot(c, c)
+        I = tuple(tuple(s.add(Ic[r][k], s.mul(m, s.sub(cc if r == k else 0.0, s.mul(c[r], c[k]))))
+                        for k in range(3)) for r in range(3))
+        return m, h, I
+
+    def cs(alpha):
+        alpha = s.constant(alpha)
+        return s.constant(s.cos(alpha), _SNAP), s.constant(s.sin(alpha), _SNAP)
+
+    links = []
+    for i in range(n):
+        m, h, I = about_origin(s.constant(_at(L["mass"], i)), vec(L["com"], i), mat(L["inertia"], i))
+        if i == n - 1:
+            pm, ph, pI = about_origin(s.constant(_at(L["payload_mass"])), vec(L["payload_com"]),
+                                      mat(L["payload_inertia"]))
+            m, h = s.add(m, pm), s.vadd(h, ph)
+            I = tuple(tuple(s.add(x, y) for x, y in zip(r1, r2)) for r1, r2 in zip(I, pI))
+        ca_i, sa_i = cs(_at(L["alpha"], i))
+        a_i = s.constant(_at(L["a"], i))
+        if chain.convention == "standard":  # F_i = J_i Tx(a_i) Rx(alpha_i)
+            m, h, I = to_parent(rotation(ca_i, sa_i, 1.0, 0.0), (a_i, 0.0, 0.0), m, h, I)
+            if i == 0:
+                ca, sa, a = 1.0, 0.0, 0.0
+            else:
+                ca, sa = cs(_at(L["alpha"], i - 1))
+                a = s.constant(_at(L["a"], i - 1))
+        else:
+            ca, sa, a = ca_i, sa_i, a_i
+        G = s.constant(_at(L["gear_ratio"], i))
+        links.append(dict(
+            rev=chain.joint_types[i] == "R", ca=ca, sa=sa, a=a,
+            d=s.constant(_at(L["d"], i)), offset=s.constant(_at(L["offset"], i)),
+            theta=s.constant(_at(L["theta"], i)), m=m, h=h, I=I,
+            arm=s.mul(s.mul(G, G), s.constant(_at(L["motor_inertia"], i))),
+        ))
+    Rb = mat(L["base"])  # rows of the base rotation; R_base^T g
+    g = vec(L["gravity_vector"])
+    a0 = tuple(s.neg(x) for x in s.matvec(s.transpose(Rb), g))
+    return links, a0
+
+
+def kinematics(links, q):
+    """(R_i, p_i) of every joint frame in its parent, for joint values q (list of scalars)."""
+    out = []
+    for lk, qi in zip(links, q):
+        if lk["rev"]:
+            th, d = s.add(qi, lk["offset"]), lk["d"]
+            ct, st = s.cos(th), s.sin(th)
+        else:
+            th, d = lk["theta"], s.add(lk["d"], qi, lk["offset"])
+            ct, st = s.constant(s.cos(th), _SNAP), s.constant(s.sin(th), _SNAP)
+        R = rotation(lk["ca"], lk["sa"], ct, st)
+        p = (lk["a"], s.neg(s.mul(lk["sa"], d)), s.mul(lk["ca"], d))
+        out.append((R, p))
+    return out
+
+
+def rnea(links, a0, kin, qd, qdd, gravity=True):
+    """Rigid-body inverse dynamics (module docstring), armature included, as a list of
+    scalars.  ``qd`` / ``qdd`` entries may be 0.0 (pruned); ``gravity=False`` drops g."""
+    w, wd, acc = (0.0,) * 3, (0.0,) * 3, (a0 if gravity else (0.0,) * 3)
+    wrench = []
+    for lk, (R, p), v, a in zip(links, kin, qd, qdd):
+        RT = s.transpose(R)
+        acc = s.matvec(RT, s.vadd(acc, s.cross(wd, p), s.cross(w, s.cross(w, p))))
+        w, wd = s.matvec(RT, w), s.matvec(RT, wd)
+        wxz = (s.mul(w[1], v), s.neg(s.mul(w[0], v)), 0.0)  # omega x z qd
+        if lk["rev"]:
+            wd = (s.add(wd[0], wxz[0]), s.add(wd[1], wxz[1]), s.add(wd[2], a))
+            w = (w[0], w[1], s.add(w[2], v))
+        else:
+            acc = (s.add(acc[0], s.mul(2.0, wxz[0])), s.add(acc[1], s.mul(2.0, wxz[1])), s.add(acc[2], a))
+        m, h, I = lk["m"], lk["h"], lk["I"]
+        f = s.vadd(s.vscale(m, acc), s.cross(wd, h), s.cross(w, s.cross(w, h)))
+        nn = s.vadd(s.matvec(I, wd), s.cross(w, s.matvec(I, w)), s.cross(h, acc))
+        wrench.append((f, nn))
+    tau = [None] * len(links)
+    F, N = (0.0,) * 3, (0.0,) * 3
+    for i in reversed(range(len(links))):
+        f, nn = wrench[i]
+        if i + 1 < len(links):
+            R, p = kin[i + 1]
+            RF = s.matvec(R, F)
+            F, N = s.vadd(f, RF), s.vadd(nn, s.matvec(R, N), s.cross(p, RF))
+        else:
+            F, N = f, nn
+        t = N[2] if links[i]["rev"] else F[2]
+        tau[i] = s.add(t, s.mul(links[i]["arm"], qdd[i]))
+    return tau
+
+
+def crba(links, kin):
+    """Joint-space inertia (module docstring) as nested lists of scalars, M[i][j]."""
+    n = len(links)
+    comp = [None] * n
+    for i in reversed(range(n)):
+        m, h, I = links[i]["m"], links[i]["h"], links[i]["I"]
+        if i + 1 < n:
+            R, p = kin[i + 1]
+            mc, hc, Ic = to_parent(R, p, *comp[i + 1])
+            m, h = s.add(m, mc), s.vadd(h, hc)
+            I = tuple(tuple(s.add(x, y) for x, y in zip(r1, r2)) for r1, r2 in zip(I, Ic))
+        comp[i] = (m, h, I)
+    M = [[None] * n for _ in range(n)]
+    for i in range(n):
+        m, h, I = comp[i]
+        if links[i]["rev"]:  # F = I^c [z; 0]: n = I_O z, f = z x h
+            nn, f = (I[0][2], I[1][2], I[2][2]), (s.neg(h[1]), h[0], 0.0)
+        else:  # F = I^c [0; z]: n = h x z, f = m z
+            nn, f = (h[1], s.neg(h[0]), 0.0), (0.0, 0.0, m)
+        M[i][i] = s.add(nn[2] if links[i]["rev"] else f[2], links[i]["arm"])
+        for j in reversed(range(i)):
+            R, p = kin[j + 1]
+            f = s.matvec(R, f)
+            nn = s.vadd(s.matvec(R, nn), s.cross(p, f))
+            M[i][j] = M[j][i] = nn[2] if links[j]["rev"] else f[2]
+    return M
+
+
+# ------------------------------------------------------------------ array entry points
+def _dtype(chain, *xs):
+    return jnp.result_type(*xs, chain.mass)
+
+
+def _split(x, n):
+    return [x[i] for i in range(n)]
+
+
+def pack(xs, dtype):
+    """Stack scalars (JAX or Python floats) into an array of ``dtype``."""
+    return jnp.stack([jnp.asarray(x, dtype) for x in xs])
+
+
+def pack_matrix(M, dtype):
+    return jnp.stack([pack(row, dtype) for row in M])
+
+
+def mass_matrix(chain, q):
+    links, _ = link_data(chain)
+    return pack_matrix(crba(links, kinematics(links, _split(q, chain.dof))), _dtype(chain, q))
+
+
+def rigid_inverse_dynamics(chain, q, qd, qdd, gravity=True):
+    n = chain.dof
+    links, a0 = link_data(chain)
+    kin = kinematics(links, _split(q, n))
+    tau = rnea(links, a0, kin, _split(qd, n), _split(qdd, n), gravity)
+    return pack(tau, _dtype(chain, q, qd, qdd))
+
+
+def gravity(chain, q):
+    n = chain.dof
+    links, a0 = link_data(chain)
+    kin = kinematics(links, _split(q, n))
+    return pack(rnea(links, a0, kin, [0.0] * n, [0.0] * n), _dtype(chain, q))
+
+
+def bias_rigid(chain, q, qd):
+    """C(q, qd) qd + g(q) (no friction) as an array."""
+    n = chain.dof
+    links, a0 = link_data(chain)
+    kin = kinematics(links, _split(q, n))
+    return pack(rnea(links, a0, kin, _split(qd, n), [0.0] * n), _dtype(chain, q, qd))
+
+
+def mass_matrix_and_bias(chain, q, qd):
+    """(M, n_rigid) as scalar lists from one shared kinematics pass (trig and rotations
+    computed once): the inputs of a forward-dynamics solve."""
+    n = chain.dof
+    links, a0 = link_data(chain)
+    kin = kinematics(links, _split(q, n))
+    return crba(links, kin), rnea(links, a0, kin, _split(qd, n), [0.0] * n)
