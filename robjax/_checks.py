@@ -7,6 +7,8 @@ trace, so that constructing or calling eagerly with bad input raises a clear
 """
 from __future__ import annotations
 
+import warnings
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -46,17 +48,27 @@ def require_positive(name: str, x, *, strict: bool = True) -> None:
         raise ValueError(f"{name} must be {kind}, got {a}")
 
 
-def require_inertia(name: str, inertia, triangle=True) -> None:
-    """A rigid-body inertia about its centre of mass: symmetric, positive semi-definite and,
-    where ``triangle`` is true (a bool or one per matrix), principal moments satisfying the
-    triangle inequality I1 + I2 >= I3 (a massless lumped rotor inertia may violate it)."""
-    if not is_concrete(inertia):
+def require_inertia(name: str, inertia, triangle=True, *, mass=None) -> None:
+    """A rigid-body inertia about its centre of mass: finite, symmetric, positive
+    semi-definite, and with principal moments satisfying the triangle inequality
+    I1 + I2 >= I3 that every mass distribution satisfies.
+
+    ``triangle`` (a bool, or one per matrix): True raises ``ValueError`` on a violation;
+    False accepts it with a ``UserWarning`` naming the matrix ("inertia[2] (link 2,
+    0-based) violates the triangle inequality ...") - published data carry such values
+    (the Puma 560's link 3, Armstrong 1986) - instead of accepting it silently.  ``mass``
+    (optional, one per matrix): a massless body's inertia is a lumped rotor inertia, exempt
+    from the triangle inequality.  A zero matrix (point mass) is always allowed.
+    """
+    if not is_concrete(inertia) or (mass is not None and not is_concrete(mass)):
         return
     a = np.asarray(inertia, dtype=float)
     if a.shape[-2:] != (3, 3):
         raise ValueError(f"{name} must be a 3x3 inertia, got shape {a.shape}")
     mats = a.reshape(-1, 3, 3)
     triangle = np.broadcast_to(np.asarray(triangle, dtype=bool), (len(mats),))
+    massive = (np.ones(len(mats), dtype=bool) if mass is None
+               else np.broadcast_to(np.asarray(mass, dtype=float) > 0, (len(mats),)))
     for k, m in enumerate(mats):
         where = f"{name}[{k}]" if a.ndim > 2 else name
         if not np.all(np.isfinite(m)):
@@ -69,8 +81,14 @@ def require_inertia(name: str, inertia, triangle=True) -> None:
         if ev[0] < -1e-12 * ev[-1]:
             raise ValueError(f"{where} must be positive semi-definite, eigenvalues {ev}")
         tol = 1e-9 * ev.sum()
-        if triangle[k] and ev[0] + ev[1] < ev[2] - tol:
-            raise ValueError(f"{where} violates the triangle inequality I1 + I2 >= I3: {ev}")
+        if massive[k] and ev[0] + ev[1] < ev[2] - tol:
+            msg = (f"{where}{f' (link {k}, 0-based)' if a.ndim > 2 else ''} violates the "
+                   f"triangle inequality I1 + I2 >= I3: principal moments {ev}")
+            if triangle[k]:
+                raise ValueError(msg)
+            warnings.warn(msg + "; no rigid body has these moments (accepted: published data "
+                          "carry such values, e.g. the Puma 560's link 3)", UserWarning,
+                          stacklevel=3)
 
 
 def check_vector(name: str, x, n: int):

@@ -69,20 +69,18 @@ voltage, or current in amperes) and K_r = 100, a typical harmonic-drive ratio (M
 """
 from __future__ import annotations
 
-import dataclasses
-from functools import partial
 
 import jax
 import jax.numpy as jnp
 
 from robjax._checks import as_float_array, check_vector, require_finite, require_positive
+from robjax._pytree import pytree_dataclass
 
 _MODES = ("voltage", "current")
 _FIELDS = ["RA", "LA", "kt", "kv", "I", "b", "Gv", "Gi", "Kr", "Ic", "bc"]
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=_FIELDS, meta_fields=[])
-@dataclasses.dataclass(frozen=True)
+@pytree_dataclass
 class DCMotor:
     """DC motor + gearbox parameters (SI units, all pytree leaves; see the module docstring).
 

@@ -94,12 +94,12 @@ def main(argv=None) -> dict:
 
     t0 = time.perf_counter()
     ises = jax.jit(jax.vmap(ise_of, in_axes=(0, None)))(batch, gains)
+    cvar = float(metrics.cvar(ises, 0.9))  # mean of the worst 10 %
     ises = np.asarray(ises)
-    worst = np.sort(ises)[::-1][: max(1, int(np.ceil(0.1 * len(ises))))]
     print(f"\n3. {args.samples} Monte Carlo plants (mass x U(0.7,1.3), payload U(0,2) kg): "
-          f"ISE mean {ises.mean():.3e}, worst {ises.max():.3e}, CVaR10% {worst.mean():.3e} "
+          f"ISE mean {ises.mean():.3e}, worst {ises.max():.3e}, CVaR0.9 (worst 10 %) {cvar:.3e} "
           f"(nominal {float(ise_of(puma, gains)):.3e}; {time.perf_counter() - t0:.1f} s)")
-    out.update(ise_mean=float(ises.mean()), ise_worst=float(ises.max()), ise_cvar10=float(worst.mean()))
+    out.update(ise_mean=float(ises.mean()), ise_worst=float(ises.max()), ise_cvar10=cvar)
 
     t0 = time.perf_counter()
     grad = jax.jit(jax.grad(lambda kp: jnp.mean(jax.vmap(lambda p: ise_of(p, PDGains(kp, gains.kd)))(batch))))(gains.kp)

@@ -5,13 +5,47 @@ it works under ``jit``, ``vmap`` (over batches of plants or states) and ``grad``
 (with respect to states and physical parameters).  Arguments are validated:
 a joint vector of the wrong length raises ``ValueError`` naming it at trace
 time, a non-finite one when called eagerly.
+
+Fast path: for a :class:`robjax.plants.SerialChain`, ``mass_matrix``, ``gravity``, ``bias``,
+``inverse_dynamics`` and ``forward_dynamics`` run the RNEA / CRBA unrolled over the links at
+trace time (:mod:`robjax.plants._unrolled`), and ``forward_dynamics`` of any plant with at
+most 7 joints solves with an unrolled LDL^T (:mod:`robjax._ldlt`).  Same API, same numbers
+(to rounding) as the plant's own reference methods, which stay the definition;
+:func:`fast_path` switches it off at trace time (``with fast_path(False): ...``) to compare.
 """
 from __future__ import annotations
+
+import contextlib
 
 import jax.numpy as jnp
 from jax.scipy.linalg import cho_factor, cho_solve
 
+from robjax import _ldlt
 from robjax._checks import check_vector
+from robjax.plants import _unrolled
+from robjax.plants.chain import SerialChain
+
+_FAST = [True]
+
+
+@contextlib.contextmanager
+def fast_path(enabled: bool = True):
+    """Trace-time switch of the fast path (module docstring).  It acts when a function is
+    traced: wrap the first call of a jitted function, not later cached calls."""
+    old = _FAST[0]
+    _FAST[0] = bool(enabled)
+    try:
+        yield
+    finally:
+        _FAST[0] = old
+
+
+def fast_path_enabled() -> bool:
+    return _FAST[0]
+
+
+def _chain(plant) -> bool:
+    return _FAST[0] and isinstance(plant, SerialChain)
 
 
 def _v(plant, name, x):
@@ -20,7 +54,10 @@ def _v(plant, name, x):
 
 def mass_matrix(plant, q):
     """Joint-space inertia M(q) (symmetric positive definite), motor armature included."""
-    return plant.mass_matrix(_v(plant, "q", q))
+    q = _v(plant, "q", q)
+    if _chain(plant):
+        return _unrolled.mass_matrix(plant, q)
+    return plant.mass_matrix(q)
 
 
 def coriolis(plant, q, qd):
@@ -30,7 +67,10 @@ def coriolis(plant, q, qd):
 
 def gravity(plant, q):
     """Gravity torque g(q) = dV/dq."""
-    return plant.gravity(_v(plant, "q", q))
+    q = _v(plant, "q", q)
+    if _chain(plant):
+        return _unrolled.gravity(plant, q)
+    return plant.gravity(q)
 
 
 def friction(plant, qd):
@@ -41,20 +81,33 @@ def friction(plant, qd):
 def bias(plant, q, qd):
     """n(q, qd) = C(q, qd) qd + g(q) + f(qd): the torque needed at zero acceleration."""
     q, qd = _v(plant, "q", q), _v(plant, "qd", qd)
+    if _chain(plant):
+        return _unrolled.bias_rigid(plant, q, qd) + plant.friction(qd)
     return plant.rigid_inverse_dynamics(q, qd, jnp.zeros_like(qd)) + plant.friction(qd)
 
 
 def inverse_dynamics(plant, q, qd, qdd):
     """tau = M(q) qdd + C(q, qd) qd + g(q) + f(qd) (recursive Newton-Euler for chains)."""
     q, qd, qdd = _v(plant, "q", q), _v(plant, "qd", qd), _v(plant, "qdd", qdd)
+    if _chain(plant):
+        return _unrolled.rigid_inverse_dynamics(plant, q, qd, qdd) + plant.friction(qd)
     return plant.rigid_inverse_dynamics(q, qd, qdd) + plant.friction(qd)
 
 
 def forward_dynamics(plant, q, qd, tau):
-    """qdd = M(q)^-1 (tau - n(q, qd)), by a Cholesky solve (never an explicit inverse)."""
+    """qdd = M(q)^-1 (tau - n(q, qd)), by a Cholesky solve (never an explicit inverse);
+    unrolled CRBA + RNEA + LDL^T on the fast path (module docstring)."""
     q, qd, tau = _v(plant, "q", q), _v(plant, "qd", qd), _v(plant, "tau", tau)
+    if _chain(plant):
+        M, n_rigid = _unrolled.mass_matrix_and_bias(plant, q, qd)
+        rhs = tau - plant.friction(qd)
+        b = [rhs[i] - n_i for i, n_i in enumerate(n_rigid)]
+        x = _ldlt.ldlt_solve_scalars(M, b)
+        return _unrolled.pack(x, jnp.result_type(q, qd, tau, plant.mass), by_column=False)
     M = plant.mass_matrix(q)
     rhs = tau - plant.rigid_inverse_dynamics(q, qd, jnp.zeros_like(qd)) - plant.friction(qd)
+    if _FAST[0] and plant.dof <= _ldlt.MAX_UNROLLED:
+        return _ldlt.solve_spd(M, rhs)
     return cho_solve(cho_factor(M), rhs)
 
 

@@ -1,4 +1,5 @@
-"""Contact environments for force control, and a rollout that feeds their wrench back.
+"""Contact environments for force control; :func:`robjax.simulate.simulate` feeds their
+wrench back (``simulate(..., environment=env)``).
 
 Seed: Lee, MEEN 408 lecture 10, "Force Control": with F_tip the wrench the manipulator
 applies to the environment,
@@ -11,32 +12,23 @@ direction) or a spring (every direction).
 Convention.  Wrenches are world-frame 6-vectors ``[f; m]`` at the tool-frame origin, the
 row order of :func:`robjax.dynamics.jacobian` (so J^T F is their joint torque).
 ``contact_wrench`` returns F_tip (robot on environment); the environment pushes back with
--F_tip.  It is also what a wrist force sensor measures (``Measurement.force``).
+-F_tip.  It is also what a wrist force sensor measures (``Measurement.force``).  Each model
+names the plant frame in contact (``frame``, static, default -1: the tool).
 """
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 
 from robjax import dynamics as dyn
-from robjax.control.protocol import Measurement, Reference
-from robjax.simulate import Trajectory
+from robjax._pytree import pytree_dataclass, static_field
 
-__all__ = ["Wall", "Spring", "wall", "spring", "contact_wrench", "simulate_with_environment"]
-
-
-def _pytree(data, meta=()):
-    def wrap(c):
-        c = dataclasses.dataclass(frozen=True)(c)
-        return jax.tree_util.register_dataclass(c, data_fields=list(data), meta_fields=list(meta))
-
-    return wrap
+__all__ = ["Wall", "Spring", "wall", "spring", "contact_wrench", "contact_wrench_and_torque"]
 
 
-@_pytree(data=("point", "normal", "stiffness", "damping", "width"), meta=("smooth",))
+@pytree_dataclass
 class Wall:
     """Compliant plane through ``point`` with unit ``normal`` pointing into free space.
     Penetration delta = -n . (p - point) (> 0 inside), rate delta' = -n . p'; the normal
@@ -54,7 +46,8 @@ class Wall:
     stiffness: Any
     damping: Any = 0.0
     width: Any = 1e-3
-    smooth: bool = False
+    smooth: bool = static_field(default=False)
+    frame: int = static_field(default=-1)
 
     def normal_force(self, p, pd):
         n = self.normal
@@ -72,14 +65,15 @@ class Wall:
         return -self.normal_force(p, pd) * self.normal
 
 
-def wall(point, normal, stiffness, damping=0.0, *, smooth=False, width=1e-3) -> Wall:
-    """Compliant wall (stiffness k_w N/m, damping b_w N s/m); ``normal`` is normalised."""
+def wall(point, normal, stiffness, damping=0.0, *, smooth=False, width=1e-3, frame=-1) -> Wall:
+    """Compliant wall (stiffness k_w N/m, damping b_w N s/m) touched by the plant's ``frame``;
+    ``normal`` is normalised."""
     f = lambda x: jnp.asarray(x, dtype=jnp.result_type(float))  # noqa: E731
     n = f(normal)
-    return Wall(f(point), n / jnp.linalg.norm(n), f(stiffness), f(damping), f(width), smooth)
+    return Wall(f(point), n / jnp.linalg.norm(n), f(stiffness), f(damping), f(width), smooth, frame)
 
 
-@_pytree(data=("anchor", "stiffness", "damping"))
+@pytree_dataclass
 class Spring:
     """Tool attached to ``anchor`` by an isotropic spring-damper (resists every direction,
     the lecture's ideal pure-force-control case): force on the spring k (p - anchor) + b p'."""
@@ -87,76 +81,31 @@ class Spring:
     anchor: Any
     stiffness: Any
     damping: Any = 0.0
+    frame: int = static_field(default=-1)
 
     def force(self, p, pd):
         return self.stiffness * (p - self.anchor) + self.damping * pd
 
 
-def spring(anchor, stiffness, damping=0.0) -> Spring:
+def spring(anchor, stiffness, damping=0.0, *, frame=-1) -> Spring:
+    """Spring-damper (k N/m, b N s/m) from ``anchor`` to the plant's ``frame``."""
     f = lambda x: jnp.asarray(x, dtype=jnp.result_type(float))  # noqa: E731
-    return Spring(f(anchor), f(stiffness), f(damping))
+    return Spring(f(anchor), f(stiffness), f(damping), frame)
 
 
-def contact_wrench(env, plant, q, qd, frame: int = -1):
-    """F_tip = [f; 0] (world frame, tool origin), the wrench the tool applies to ``env``."""
+def contact_wrench_and_torque(env, plant, q, qd, frame: int | None = None):
+    """(F_tip, J^T(q) F_tip): the wrench the tool applies to ``env`` (world frame, tool
+    origin, ``[f; 0]``) and its joint torque, which :func:`robjax.simulate.simulate` subtracts
+    from the actuator torque (M q'' + n = tau - J^T F_tip).  ``frame`` defaults to the
+    environment's ``frame`` (the plant frame in contact, -1 the tool)."""
+    frame = env.frame if frame is None else frame
     p = dyn.forward_kinematics(plant, q, frame)[:3, 3]
-    pd = dyn.jacobian(plant, q, frame)[:3] @ qd
-    f = env.force(p, pd)
-    return jnp.concatenate([f, jnp.zeros(3, f.dtype)])
+    J = dyn.jacobian(plant, q, frame)
+    f = env.force(p, J[:3] @ qd)
+    F = jnp.concatenate([f, jnp.zeros(3, f.dtype)])
+    return F, J.T @ F
 
 
-def simulate_with_environment(plant, law, gains, reference, x0, env, *, dt: float, steps: int,
-                              control_every: int = 1, record_every: int = 1, frame: int = -1,
-                              law_state=None) -> Trajectory:
-    """Closed loop with contact: M q'' + n = tau - J^T F_tip(q, q'), RK4 with step dt and the
-    torque held over ``control_every`` steps (zero-order hold, as in
-    :func:`robjax.simulate.simulate`; the contact wrench is re-evaluated at every RK4 stage).
-    The law sees ``Measurement(t, q, qd, force=F_tip)`` (an ideal wrist sensor) and the joint
-    reference ``reference(t)``.  Returns a :class:`robjax.simulate.Trajectory` whose ``log``
-    is ``(law.log(...), F_tip)``.  (No noise, saturation or actuators: a compact own
-    ``lax.scan`` until :func:`robjax.simulate.simulate` takes an environment.)"""
-    q0, qd0 = (jnp.asarray(x, dtype=jnp.result_type(float)) for x in x0)
-    h = dt
-
-    def accel(q, qd, tau):
-        F = contact_wrench(env, plant, q, qd, frame)
-        Jt = dyn.jacobian(plant, q, frame).T
-        return dyn.forward_dynamics(plant, q, qd, tau - Jt @ F)
-
-    def rk4(x, tau):
-        def f(y):
-            return y[1], accel(y[0], y[1], tau)
-
-        add = lambda y, k, s: (y[0] + s * k[0], y[1] + s * k[1])  # noqa: E731
-        k1 = f(x)
-        k2 = f(add(x, k1, h / 2))
-        k3 = f(add(x, k2, h / 2))
-        k4 = f(add(x, k3, h))
-        return (x[0] + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
-                x[1] + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
-
-    def measure(k, q, qd):
-        return Measurement(t=k * (dt * control_every), q=q, qd=qd,
-                           force=contact_wrench(env, plant, q, qd, frame))
-
-    def period(carry, k):
-        q, qd, s = carry
-        meas = measure(k, q, qd)
-        r = Reference(*reference(meas.t))
-        tau, s_new = law.step(gains, s, meas, r)
-        tau = jnp.asarray(tau, q.dtype) * jnp.ones_like(q)
-        rec = (meas.t, q, qd, tau, r, (law.log(gains, s_new, meas, r), meas.force))
-        x, _ = jax.lax.scan(lambda x, _: (rk4(x, tau), None), (q, qd), None, length=control_every)
-        return (x[0], x[1], s_new), rec
-
-    if law_state is None:
-        law_state = law.init(gains, measure(0, q0, qd0))
-    _, rec = jax.lax.scan(period, (q0, qd0, law_state), jnp.arange(steps))
-    t, q, qd, tau, r, log = jax.tree.map(lambda x: x[::record_every], rec)
-    return Trajectory(t=t, q=q, qd=qd, tau=tau, tau_command=tau, q_ref=r.q, qd_ref=r.qd,
-                      qdd_ref=r.qdd, log=log)
-
-
-simulate_with_environment_jit = jax.jit(
-    simulate_with_environment, static_argnames=("dt", "steps", "control_every", "record_every", "frame"))
-__all__.append("simulate_with_environment_jit")
+def contact_wrench(env, plant, q, qd, frame: int | None = None):
+    """F_tip = [f; 0] (world frame, tool origin), the wrench the tool applies to ``env``."""
+    return contact_wrench_and_torque(env, plant, q, qd, frame)[0]

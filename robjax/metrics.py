@@ -28,6 +28,13 @@ depend on the grid beyond interpolation error, and they never raise on odd respo
 that does not happen within the record is ``inf``. :func:`soft_overshoot` and
 :func:`soft_settling_time` are smooth surrogates that converge to the hard values as their
 temperature goes to zero.
+
+Batch statistics and loss guards (one value per Monte Carlo sample, shape ``(B,)``):
+:func:`cvar` (conditional value at risk of the worst tail), :func:`bounded` (a smooth,
+finite cap on a loss), :func:`penalise_divergence` (a finite penalty with zero gradient in
+place of diverged or non-finite samples) and :func:`divergence_count`.  They take plain
+arrays (values, and optionally a per-sample ``diverged`` flag such as a rollout's), so they
+do not depend on any trajectory type.
 """
 from __future__ import annotations
 
@@ -51,6 +58,10 @@ __all__ = [
     "step_info",
     "soft_overshoot",
     "soft_settling_time",
+    "cvar",
+    "bounded",
+    "penalise_divergence",
+    "divergence_count",
 ]
 
 # Soft saturation indicator sigma((|tau|/limit - 1)/temperature + _SAT_MARGIN): equals
@@ -493,3 +504,104 @@ def _soft_settling_time(t, y, yf, yi, threshold, temperature):
     outside = jax.nn.sigmoid((m - threshold) / temperature)
     ts = _integrate(tau, outside)
     return jnp.where(ok, ts, jnp.nan)
+
+
+# --- batch statistics and loss guards ---------------------------------------------------
+def cvar(x, alpha=0.9):
+    """Conditional value at risk CVaR_alpha: the mean of the worst (largest) ``1 - alpha``
+    fraction of the samples of ``x`` (any shape, flattened; larger is worse, as for a loss).
+
+    Convention (Rockafellar & Uryasev; as ``tuning.risk.cvar``): ``alpha`` is the confidence
+    level, 0 <= alpha < 1, so ``alpha = 0.9`` averages the worst 10 %; ``alpha = 0`` is the
+    mean.  Tail count: with the n samples sorted in decreasing order x_(1) >= x_(2) >= ...,
+
+        CVaR_alpha = (1/k) sum_{i <= k} x_(i),   k = max(1, ceil((1 - alpha) n)),
+
+    with (1 - alpha) n rounded to 9 decimals first, so that e.g. alpha = 0.9, n = 30 gives
+    k = 3 (not 4 from the float 3.0000000000000004).  No interpolation between samples:
+    n = 10, alpha = 0.9 gives the maximum; n = 64, alpha = 0.9 the mean of the worst 7.
+
+    Differentiable almost everywhere (the gradient is 1/k on each tail sample, 0 elsewhere)
+    and jit-able; ``alpha`` may be traced.  A NaN sample makes the result NaN (NaN sorts into
+    the tail); guard losses with :func:`penalise_divergence` first.
+    """
+    x = jnp.ravel(jnp.asarray(x))
+    if x.shape[0] == 0:
+        raise ValueError("cvar: x must hold at least one sample, got an empty array")
+    x = x.astype(_float_dtype(x))
+    if is_concrete(alpha):
+        a = float(np.asarray(alpha))
+        if not 0.0 <= a < 1.0:
+            raise ValueError(f"cvar: alpha must be in [0, 1) (0.9 = worst 10 %), got {alpha}")
+    n = x.shape[0]
+    k = jnp.maximum(1.0, jnp.ceil(jnp.round((1.0 - jnp.asarray(alpha, x.dtype)) * n, 9)))
+    xs = jnp.sort(x)[::-1]
+    tail = jnp.arange(n) < k
+    return jnp.sum(jnp.where(tail, xs, 0.0)) / k
+
+
+def bounded(x, cap):
+    """Smooth saturation of a loss, cap * tanh(x / cap): finite for finite or infinite x.
+
+    For 0 <= x << cap it is x (slope 1 at 0, relative error ~ (x/cap)^2 / 3), it is monotone
+    increasing and tends to ``cap`` as x -> +inf (``inf`` maps to ``cap`` with zero gradient),
+    so one blown-up sample cannot dominate a batch mean or its gradient.  Odd in x (a
+    negative input is bounded by -cap).  NaN stays NaN: replace it with
+    :func:`penalise_divergence`.  ``cap`` > 0 (checked when concrete).
+    """
+    x = jnp.asarray(x)
+    x = x.astype(_float_dtype(x))
+    cap = jnp.asarray(cap, x.dtype)
+    if is_concrete(cap) and not bool(np.all(np.asarray(cap) > 0)):
+        raise ValueError(f"bounded: cap must be positive, got {np.asarray(cap)}")
+    return cap * jnp.tanh(x / cap)
+
+
+def _bad_samples(name, values, diverged):
+    """(values, bad): bad[i] = diverged[i] or any value of sample i not finite."""
+    values = jnp.asarray(values)
+    if values.ndim < 1:
+        raise ValueError(f"{name}: values must have a leading sample axis, got a scalar")
+    values = values.astype(_float_dtype(values))
+    finite = jnp.isfinite(values)
+    bad = ~jnp.all(finite.reshape(values.shape[0], -1), axis=1) if values.ndim > 1 else ~finite
+    if diverged is not None:
+        diverged = jnp.asarray(diverged)
+        if diverged.shape != (values.shape[0],):
+            raise ValueError(f"{name}: diverged must have shape ({values.shape[0]},) (one flag "
+                             f"per sample), got {tuple(diverged.shape)}")
+        bad = bad | diverged.astype(bool)
+    return values, bad
+
+
+def penalise_divergence(values, diverged=None, penalty=1e3):
+    """``values`` with every diverged or non-finite sample replaced by ``penalty``.
+
+    ``values`` has the sample axis first, ``(B,)`` or ``(B, ...)``; sample i is *bad* if
+    ``diverged[i]`` (optional bool ``(B,)``, e.g. a rollout's divergence flag) or any of its
+    values is NaN or +-inf, and then all of its values become ``penalty`` (finite, checked when
+    concrete).  The result is finite wherever the good samples are, and its gradient with
+    respect to ``values`` is exactly zero on bad samples (the unsafe branch is replaced
+    before differentiation, so NaN does not leak through this function).  Note that NaN
+    produced *inside* a computation upstream of ``values`` can still reach parameter
+    gradients there (0 x inf); stop such samples early (or ``stop_gradient`` them) too.
+
+    Typical loss: ``jnp.mean(bounded(penalise_divergence(ise_b, tr.diverged, 10.0), 10.0))``.
+    """
+    values, bad = _bad_samples("penalise_divergence", values, diverged)
+    penalty = jnp.asarray(penalty, values.dtype)
+    if penalty.ndim != 0:
+        raise ValueError(f"penalise_divergence: penalty must be a scalar, got shape "
+                         f"{tuple(penalty.shape)}")
+    if is_concrete(penalty) and not bool(np.isfinite(np.asarray(penalty))):
+        raise ValueError(f"penalise_divergence: penalty must be finite, got {np.asarray(penalty)}")
+    mask = bad.reshape(bad.shape + (1,) * (values.ndim - 1))
+    safe = jnp.where(mask, jnp.zeros((), values.dtype), values)
+    return jnp.where(mask, penalty, safe)
+
+
+def divergence_count(values, diverged=None):
+    """Number of bad samples (as :func:`penalise_divergence` defines them): diverged or with a
+    non-finite value. An int32 array (jit-able); ``int(...)`` it for reports."""
+    _, bad = _bad_samples("divergence_count", values, diverged)
+    return jnp.sum(bad.astype(jnp.int32))

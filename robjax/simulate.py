@@ -1,19 +1,32 @@
-"""Closed-loop rollouts with ``lax.scan``: plant + control law + reference.
+"""Closed-loop rollouts with ``lax.scan``: plant + control law + reference (+ environment).
 
-One control period is: measure (plus noise), run ``law.step``, saturate, then hold the
-torque (zero-order hold) over ``control_every`` integration steps of size ``dt`` while a
-torque disturbance acts; the plant integrates with semi-implicit Euler or RK4.  Every
-argument that is an array or pytree (plant, law, gains, reference, initial state, noise
+One control period is: measure (plus noise; the contact wrench F_tip when an environment is
+given), run ``law.step``, saturate, then hold the torque (zero-order hold) over
+``control_every`` integration steps of size ``dt`` while a torque disturbance d and the
+contact torque act,
+
+    M(q) q'' + c(q, q') + g(q) + b(q') = tau + d - J^T(q) F_tip(q, q')      (Lee, lecture 10),
+
+integrated by :mod:`robjax.integrators` (semi-implicit Euler or RK4).  Every argument that
+is an array or pytree (plant, law, gains, reference, initial state, environment, noise
 levels, key) is traced, so ``simulate`` jits once and then vmaps over plants, gains, keys
-and initial states and differentiates with respect to all of them.  ``checkpoint_every``
-rematerialises segments of the rollout in the backward pass (``jax.checkpoint``), trading
-compute for memory on long horizons.
+and initial states and differentiates with respect to all of them; the static options are
+:data:`SIMULATE_STATIC_ARGNAMES`.  ``checkpoint_every`` rematerialises segments of the
+rollout in the backward pass (``jax.checkpoint``), trading compute for memory on long
+horizons.
+
+Divergence.  A rollout *diverges* when a state becomes non-finite or |q| or |q'| exceeds
+``state_bound`` (default 1e6, in the joints' units).  From that integration step on the
+plant state is held at its last bounded value (``jnp.where``; the integrator is only ever
+fed bounded states, so values and gradients stay finite) and ``Trajectory.diverged`` is
+True for that rollout (one flag per sample under ``vmap``; :func:`divergence_report`).
+Called outside a trace, :func:`simulate` and :data:`simulate_jit` warn (``RuntimeWarning``).
 """
 from __future__ import annotations
 
-import dataclasses
+import functools
 import math
-from functools import partial
+import warnings
 from typing import Any, NamedTuple
 
 import jax
@@ -21,12 +34,23 @@ import jax.numpy as jnp
 import numpy as np
 
 from robjax import dynamics as dyn
+from robjax import integrators
 from robjax._checks import require_finite
-from robjax.control.protocol import Measurement, Reference
+from robjax.control.protocol import Measurement, Reference, check_gains
+from robjax._pytree import pytree_dataclass, static_field
+
+SIMULATE_STATIC_ARGNAMES = ("steps", "duration", "dt", "integrator", "control_every",
+                            "record_every", "checkpoint_every")
+"""The static (compile-time) options of :func:`simulate` and
+:func:`robjax.mjx.simulate_mjx`: pass them to ``jax.jit(..., static_argnames=...)``."""
+
+DEFAULT_STATE_BOUND = 1e6
+"""Default ``state_bound``: |q| or |q'| above it counts as divergence."""
 
 
 class Trajectory(NamedTuple):
-    """A recorded rollout; every field has a leading time axis of the recorded samples."""
+    """A recorded rollout; every field but ``diverged`` has a leading time axis of the recorded
+    samples (``q_ref``, ``qd_ref``, ``qdd_ref`` are (T, n) like ``q``)."""
 
     t: Any
     q: Any
@@ -38,10 +62,11 @@ class Trajectory(NamedTuple):
     qdd_ref: Any
     log: Any  # what the control law chose to log (``law.log``)
     actuator_state: Any = None  # e.g. DC-motor armature currents
+    contact_wrench: Any = None  # F_tip (6,) per sample when an environment is given
+    diverged: Any = None  # bool per rollout (no time axis): a state left the bound
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=["q_std", "qd_std", "torque_std", "bandwidth_hz"], meta_fields=[])
-@dataclasses.dataclass(frozen=True)
+@pytree_dataclass
 class Noise:
     """Gaussian measurement noise (std of q and qd, sampled each control period) and a torque
     disturbance of std ``torque_std``: white per integration step when ``bandwidth_hz`` is
@@ -68,8 +93,7 @@ def noise(q_std=0.0, qd_std=0.0, torque_std=0.0, bandwidth_hz=None) -> Noise:
     return Noise(f(q_std), f(qd_std), f(torque_std), None if bandwidth_hz is None else f(bandwidth_hz))
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=["motors"], meta_fields=["mode"])
-@dataclasses.dataclass(frozen=True)
+@pytree_dataclass
 class Actuator:
     """DC motors in the loop, one per joint (a :class:`robjax.actuators.DCMotor` batched over
     joints).  The law's output is the amplifier command v_c; the joint torque is
@@ -78,7 +102,7 @@ class Actuator:
     advanced exactly over each step with w_m held (the electrical pole is stiff)."""
 
     motors: Any
-    mode: str = "voltage"
+    mode: str = static_field(default="voltage")
 
 
 def _actuator_torque(act: Actuator, current, command, qd):
@@ -103,26 +127,10 @@ def _accel(plant, act, q, qd, tau):
 
 
 def _integrate(plant, act, q, qd, tau_fn, h, method):
-    """One step; ``tau_fn(qd)`` gives the joint torque (it depends on qd only through the
-    motor's back-EMF and friction when an actuator is in the loop)."""
-    if method == "euler":  # semi-implicit (symplectic) Euler
-        qd_new = qd + h * _accel(plant, act, q, qd, tau_fn(qd))
-        return q + h * qd_new, qd_new
-    if method == "rk4":
-        def f(x):
-            return x[1], _accel(plant, act, x[0], x[1], tau_fn(x[1]))
-
-        def add(x, k, s):
-            return (x[0] + s * k[0], x[1] + s * k[1])
-
-        x = (q, qd)
-        k1 = f(x)
-        k2 = f(add(x, k1, h / 2))
-        k3 = f(add(x, k2, h / 2))
-        k4 = f(add(x, k3, h))
-        return (q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
-                qd + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
-    raise ValueError(f"integrator must be 'euler' or 'rk4', got {method!r}")
+    """One plant step by :func:`robjax.integrators.step`; ``tau_fn(qd)`` gives the joint
+    torque (it depends on qd only through the motor's back-EMF and friction when an
+    actuator is in the loop)."""
+    return integrators.step(lambda q, qd: _accel(plant, act, q, qd, tau_fn(qd)), q, qd, h, method)
 
 
 def disturbance_key(key):
@@ -176,18 +184,28 @@ def band_limited_noise(key, n: int, steps: int, dt: float, std, bandwidth_hz=Non
 
 
 def check_horizon(dt, steps, duration, control_every, record_every, checkpoint_every=None) -> int:
-    """Validate the static rollout sizes shared by every backend; returns ``steps``."""
+    """Validate the static rollout sizes shared by every backend; returns ``steps``.
+    Give exactly one of ``steps`` (control periods) and ``duration`` (s, rounded to
+    ``round(duration / (dt * control_every))`` periods)."""
     if not isinstance(dt, (int, float)) or not dt > 0:
         raise ValueError(f"dt must be a positive number (static), got {dt!r}")
-    if steps is None:
-        if duration is None:
-            raise ValueError("give steps (control periods) or duration (s)")
-        steps = int(round(duration / (dt * control_every)))
-    if not isinstance(steps, int) or steps < 1:
-        raise ValueError(f"steps must be a positive integer, got {steps!r}")
     for name, v in dict(control_every=control_every, record_every=record_every).items():
         if not isinstance(v, int) or v < 1:
             raise ValueError(f"{name} must be a positive integer, got {v!r}")
+    if steps is not None and duration is not None:
+        raise ValueError(f"give steps (control periods) or duration (s), not both: got steps={steps!r} "
+                         f"and duration={duration!r}")
+    if steps is None:
+        if duration is None:
+            raise ValueError("give steps (control periods) or duration (s)")
+        if not isinstance(duration, (int, float)) or not duration > 0:
+            raise ValueError(f"duration must be a positive number (static), got {duration!r}")
+        steps = int(round(duration / (dt * control_every)))
+        if steps < 1:
+            raise ValueError(f"duration ({duration}) is shorter than one control period "
+                             f"({dt * control_every}): no steps")
+    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
+        raise ValueError(f"steps must be a positive integer, got {steps!r}")
     if steps % record_every:
         raise ValueError(f"steps ({steps}) must be a multiple of record_every ({record_every})")
     if checkpoint_every is not None:
@@ -198,12 +216,82 @@ def check_horizon(dt, steps, duration, control_every, record_every, checkpoint_e
     return steps
 
 
+_REFERENCE_OUTPUTS = ("q_d", "qd_d", "qdd_d")
+
+
+def check_reference(reference, n: int, dtype) -> None:
+    """``reference`` must be a callable ``t -> (q_d, qd_d, qdd_d)`` whose outputs broadcast to
+    (n,) (a scalar or (1,) serves every joint; a one-joint plant takes a scalar
+    :mod:`robjax.trajectory`).  Static: the call is traced once by ``jax.eval_shape``."""
+    if not callable(reference):
+        raise ValueError(f"reference must be a callable t -> (q_d, qd_d, qdd_d) (e.g. a "
+                         f"robjax.trajectory), got {type(reference).__name__}: {reference!r}")
+    out = jax.eval_shape(reference, jax.ShapeDtypeStruct((), dtype))
+    if not isinstance(out, (tuple, list)) or len(out) != 3:
+        raise ValueError(f"reference(t) must return (q_d, qd_d, qdd_d), got {out!r}")
+    for name, o in zip(_REFERENCE_OUTPUTS, out):
+        shape = tuple(getattr(o, "shape", (None,)))
+        try:
+            ok = np.broadcast_shapes(shape, (n,)) == (n,)
+        except (ValueError, TypeError):
+            ok = False
+        if not ok:
+            raise ValueError(f"reference output {name} must have shape () or ({n},) for a {n}-joint "
+                             f"plant, got {o!r}")
+
+
+def reference_at(reference, t, n: int, dtype) -> Reference:
+    """``reference(t)`` with each output cast to ``dtype`` and broadcast to (n,)."""
+    return Reference(*(jnp.broadcast_to(jnp.asarray(x, dtype), (n,)) for x in reference(t)))
+
+
+def check_rollout(plant, law, gains, reference, x0, state_bound):
+    """The entry checks shared by every rollout backend: ``x0`` a pair of (n,) vectors, the
+    ``law`` and its ``gains`` (:func:`robjax.control.protocol.check_gains`), the
+    ``reference`` (:func:`check_reference`) and ``state_bound``.  Returns (q0, qd0)."""
+    try:
+        q0, qd0 = x0
+    except (TypeError, ValueError):
+        raise ValueError(f"x0 must be a pair (q0, qd0), got {x0!r}") from None
+    n = plant.dof
+    q0 = dyn._v(plant, "x0[0] (q0)", q0)
+    qd0 = dyn._v(plant, "x0[1] (qd0)", qd0)
+    if not (callable(getattr(law, "init", None)) and callable(getattr(law, "step", None))):
+        raise ValueError(f"law must be a control law with init and step (robjax.control), got {law!r}")
+    if hasattr(law, "check_gains"):
+        with jax.ensure_compile_time_eval():  # concrete leaves (Python floats) checked under jit too
+            check_gains(law, gains, n)
+    check_reference(reference, n, q0.dtype)
+    if state_bound is not None and not isinstance(state_bound, jax.core.Tracer):
+        b = np.asarray(state_bound)
+        if b.shape != () or not b > 0:
+            raise ValueError(f"state_bound must be a positive scalar (inf allowed), got {state_bound!r}")
+        if not isinstance(q0, jax.core.Tracer) and not isinstance(qd0, jax.core.Tracer) and \
+                (np.abs(np.asarray(q0)).max() > b or np.abs(np.asarray(qd0)).max() > b):
+            raise ValueError(f"x0 exceeds state_bound ({state_bound}): |q0|, |qd0| must be within it")
+    return q0, qd0
+
+
+def within_bound(q, qd, bound):
+    """True when q and qd are finite and |q|, |qd| <= bound (elementwise, all joints)."""
+    ok = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qd))
+    return ok & jnp.all(jnp.abs(q) <= bound) & jnp.all(jnp.abs(qd) <= bound)
+
+
+def guarded_step(bad, old, new, bound):
+    """Accept the step ``new`` = (q, qd, ...) unless the rollout has diverged (``bad``) or
+    ``new`` leaves the bound; then hold ``old``.  Returns (state, bad).  ``old`` is always a
+    bounded state, so the discarded branch is finite and its zero cotangent stays zero."""
+    bad = bad | ~within_bound(new[0], new[1], bound)
+    return jax.tree.map(lambda o, x: jnp.where(bad, o, x), old, new), bad
+
+
 def apply_law(law, gains, state, meas, reference, limit, q, qd):
-    """One control instant: the reference at ``meas.t``, the law's command from the (possibly
-    noisy) measurement, the limit.  Returns (tau applied, new law state, record
-    (t, q, qd, tau, tau_command, ref, log)) with the true state (q, qd) recorded."""
+    """One control instant: the reference at ``meas.t`` (broadcast to (n,)), the law's command
+    from the (possibly noisy) measurement, the limit.  Returns (tau applied, new law state,
+    record (t, q, qd, tau, tau_command, ref, log)) with the true state (q, qd) recorded."""
     n, dtype = q.shape[0], q.dtype
-    r = Reference(*reference(meas.t))
+    r = reference_at(reference, meas.t, n, dtype)
     tau_cmd, s_new = law.step(gains, state, meas, r)
     tau_cmd = jnp.asarray(tau_cmd, dtype) * jnp.ones(n, dtype)
     tau = tau_cmd if limit is None else jnp.clip(tau_cmd, -limit, limit)
@@ -212,26 +300,69 @@ def apply_law(law, gains, state, meas, reference, limit, q, qd):
 
 def scan_periods(control_period, carry, xs, steps: int, checkpoint_every: int | None):
     """``lax.scan`` over control periods; with ``checkpoint_every`` the scan runs over
-    segments whose bodies are rematerialised (``jax.checkpoint``) in the backward pass."""
+    segments whose bodies are rematerialised (``jax.checkpoint``) in the backward pass.
+    Returns (final carry, stacked records)."""
     if checkpoint_every is None:
-        return jax.lax.scan(control_period, carry, xs)[1]
+        return jax.lax.scan(control_period, carry, xs)
 
     @jax.checkpoint
     def segment(c, xseg):
         return jax.lax.scan(control_period, c, xseg)
 
     xs = jax.tree.map(lambda x: x.reshape((-1, checkpoint_every) + x.shape[1:]), xs)
-    rec = jax.lax.scan(segment, carry, xs)[1]
-    return jax.tree.map(lambda x: x.reshape((steps,) + x.shape[2:]), rec)
+    carry, rec = jax.lax.scan(segment, carry, xs)
+    return carry, jax.tree.map(lambda x: x.reshape((steps,) + x.shape[2:]), rec)
 
 
-def to_trajectory(record, record_every: int, actuator_state=None) -> Trajectory:
+def to_trajectory(record, record_every: int, actuator_state=None, contact_wrench=None,
+                  diverged=None) -> Trajectory:
     """Assemble a :class:`Trajectory` from the per-period records, keeping every k-th."""
     t, q, qd, tau, tau_cmd, r, log = jax.tree.map(lambda x: x[::record_every], record)
-    if actuator_state is not None:
-        actuator_state = actuator_state[::record_every]
+    keep = lambda x: None if x is None else x[::record_every]  # noqa: E731
     return Trajectory(t=t, q=q, qd=qd, tau=tau, tau_command=tau_cmd, q_ref=r.q, qd_ref=r.qd,
-                      qdd_ref=r.qdd, log=log, actuator_state=actuator_state)
+                      qdd_ref=r.qdd, log=log, actuator_state=keep(actuator_state),
+                      contact_wrench=keep(contact_wrench), diverged=diverged)
+
+
+def divergence_report(traj: Trajectory):
+    """(count, indices) of the diverged rollouts of a (batched) trajectory: ``indices`` are
+    the flat sample indices (1-D batch) or rows of ``np.argwhere`` (more batch axes).
+    Eager only (returns NumPy)."""
+    d = np.asarray(traj.diverged, dtype=bool)
+    idx = np.flatnonzero(d) if d.ndim <= 1 else np.argwhere(d)
+    return int(d.sum()), idx
+
+
+def warn_if_diverged(traj: Trajectory, who: str = "simulate", stacklevel: int = 3) -> None:
+    """A ``RuntimeWarning`` when a concrete (not traced) trajectory has diverged samples."""
+    d = traj.diverged
+    if d is None or isinstance(d, jax.core.Tracer):
+        return
+    count, idx = divergence_report(traj)
+    if count:
+        where = "" if np.ndim(d) == 0 else f" in {count} of {np.size(d)} samples (indices {idx.tolist()[:10]})"
+        warnings.warn(
+            f"{who}: the rollout diverged{where}: a state became non-finite or exceeded "
+            "state_bound, and was held from there (Trajectory.diverged).  The step dt may be too "
+            "coarse for the gains: check the sampled-data closed loop with "
+            "robjax.design.sampled_closed_loop (|eig Phi| < 1), or reduce dt / the gains.",
+            RuntimeWarning, stacklevel=stacklevel)
+
+
+def jit_rollout(fn):
+    """``jax.jit(fn, static_argnames=SIMULATE_STATIC_ARGNAMES)`` that also warns (outside a
+    trace) when the returned trajectory diverged; the jitted function is ``.jitted``."""
+    jitted = jax.jit(fn, static_argnames=SIMULATE_STATIC_ARGNAMES)
+
+    @functools.wraps(fn)
+    def run(*args, **kwargs):
+        traj = jitted(*args, **kwargs)
+        warn_if_diverged(traj, fn.__name__)
+        return traj
+
+    run.jitted = jitted
+    run.lower = jitted.lower
+    return run
 
 
 def simulate(
@@ -250,42 +381,50 @@ def simulate(
     noise: Noise | None = None,
     key=None,
     actuator: Actuator | None = None,
+    environment=None,
     record_every: int = 1,
     checkpoint_every: int | None = None,
     law_state=None,
+    state_bound=DEFAULT_STATE_BOUND,
 ) -> Trajectory:
-    """Roll out ``law`` on ``plant`` tracking ``reference``.
+    """Roll out ``law`` on ``plant`` tracking ``reference`` (module docstring).
 
     Args:
       plant: true plant pytree (any :mod:`robjax.plants` model).
-      law, gains: a control law (see :mod:`robjax.control`) and its gains pytree.
-      reference: callable ``t -> (q_d, qd_d, qdd_d)`` (e.g. a :mod:`robjax.trajectory`).
+      law, gains: a control law (see :mod:`robjax.control`) and its gains (the law's gains
+        type, e.g. ``PDGains``; checked by :func:`robjax.control.protocol.check_gains`).
+      reference: callable ``t -> (q_d, qd_d, qdd_d)`` (e.g. a :mod:`robjax.trajectory`);
+        scalar outputs are broadcast to every joint, so ``Trajectory.q_ref`` is (T, n).
       x0: initial ``(q0, qd0)``.
       dt: integration step (s); the control period is ``control_every * dt`` (zero-order hold).
-      steps or duration: number of *control periods*, or the duration (s).
-      integrator: ``"euler"`` (semi-implicit) or ``"rk4"``.
+      steps or duration: number of *control periods*, or the duration (s); not both.
+      integrator: ``"euler"`` (semi-implicit) or ``"rk4"`` (:mod:`robjax.integrators`).
       torque_limit: symmetric actuator limit applied after the law (scalar or per joint).
       noise, key: :class:`Noise` levels and a PRNG key (deterministic for a given key).
       actuator: :class:`Actuator` (DC motors in the loop); the law then outputs commands.
+      environment: a contact model of :mod:`robjax.environment` (``Wall``, ``Spring``): its
+        wrench F_tip on the tool adds -J^T F_tip to the joint torque at every integrator
+        stage, the law measures it (``Measurement.force``, an ideal wrist sensor) and the
+        trajectory records it (``Trajectory.contact_wrench``).
       record_every: keep every k-th control sample (the first sample is t = 0).
       checkpoint_every: rematerialise segments of this many control periods under ``grad``.
       law_state: initial controller state (default ``law.init(gains, measurement at t=0)``).
+      state_bound: |q| or |qd| above it (or a non-finite state) is divergence: the state is
+        held from there and ``Trajectory.diverged`` set (default 1e6; ``jnp.inf`` keeps only
+        the finiteness test).
 
     Returns a :class:`Trajectory` of ``steps // record_every`` samples, each taken at the
     start of a control period (state, reference and the torque applied over that period).
     """
     steps = check_horizon(dt, steps, duration, control_every, record_every, checkpoint_every)
-    if integrator not in ("euler", "rk4"):
-        raise ValueError(f"integrator must be 'euler' or 'rk4', got {integrator!r}")
+    integrators.check_integrator(integrator)
     if actuator is not None and actuator.mode not in ("voltage", "current"):
         raise ValueError(f"actuator.mode must be 'voltage' or 'current', got {actuator.mode!r}")
-    try:
-        q0, qd0 = x0
-    except (TypeError, ValueError):
-        raise ValueError(f"x0 must be a pair (q0, qd0), got {x0!r}") from None
+    if environment is not None and not callable(getattr(environment, "force", None)):
+        raise ValueError(f"environment must be a contact model with force(p, pd) "
+                         f"(robjax.environment.wall / spring), got {environment!r}")
+    q0, qd0 = check_rollout(plant, law, gains, reference, x0, state_bound)
     n = plant.dof
-    q0 = dyn._v(plant, "x0[0] (q0)", q0)
-    qd0 = dyn._v(plant, "x0[1] (qd0)", qd0)
     dtype = q0.dtype
     if noise is not None and key is None:
         raise ValueError("noise needs a PRNG key: pass key=jax.random.key(...)")
@@ -295,16 +434,24 @@ def simulate(
     if torque_limit is not None and not isinstance(torque_limit, jax.core.Tracer) \
             and np.any(np.asarray(torque_limit) <= 0):
         raise ValueError(f"torque_limit must be positive, got {torque_limit}")
+    bound = jnp.asarray(jnp.inf if state_bound is None else state_bound, dtype)
+
+    if environment is not None:
+        from robjax.environment import contact_wrench_and_torque
+
+    def wrench(q, qd):
+        return None if environment is None else contact_wrench_and_torque(environment, plant, q, qd)[0]
 
     def measure(k, q, qd):
         t = k * (dt * control_every)
         if noise is None:
-            return Measurement(t=t, q=q, qd=qd)
+            return Measurement(t=t, q=q, qd=qd, force=wrench(q, qd))
         kq, kd = jax.random.split(jax.random.fold_in(jax.random.fold_in(key, 0), k))
         return Measurement(
             t=t,
             q=q + noise.q_std * jax.random.normal(kq, (n,), dtype),
             qd=qd + noise.qd_std * jax.random.normal(kd, (n,), dtype),
+            force=wrench(q, qd),
         )
 
     # torque disturbance, one value per integration step: (steps, control_every, n) or None
@@ -317,41 +464,49 @@ def simulate(
 
     def control_period(carry, xs):
         k, d_period = xs
-        q, qd, s, cur = carry
+        q, qd, s, cur, bad = carry
         meas = measure(k, q, qd)
         tau, s_new, record = apply_law(law, gains, s, meas, reference, limit, q, qd)
-        record = (record, cur)
+        record = (record, cur, meas.force)
 
         def substep(c, d):
-            q, qd, cur = c
+            q, qd, cur, bad = c
             if d is None:
                 d = jnp.zeros(n, dtype)
-            if actuator is None:
-                q, qd = _integrate(plant, None, q, qd, lambda v: tau + d, dt, integrator)
-            else:
-                tau_fn = lambda v: _actuator_torque(actuator, cur, tau, v) + d  # noqa: E731
-                q_new, qd_new = _integrate(plant, actuator, q, qd, tau_fn, dt, integrator)
-                cur = _advance_current(actuator, cur, tau, qd, dt)
-                q, qd = q_new, qd_new
-            return (q, qd, cur), None
 
+            def accel(q, qd):
+                tau_j = tau if actuator is None else _actuator_torque(actuator, cur, tau, qd)
+                tau_j = tau_j + d
+                if environment is not None:
+                    tau_j = tau_j - contact_wrench_and_torque(environment, plant, q, qd)[1]
+                return _accel(plant, actuator, q, qd, tau_j)
+
+            new = integrators.step(accel, q, qd, dt, integrator)
+            if actuator is not None:
+                new = new + (_advance_current(actuator, cur, tau, qd, dt),)
+            else:
+                new = new + (cur,)
+            (q, qd, cur), bad = guarded_step(bad, (q, qd, cur), new, bound)
+            return (q, qd, cur, bad), None
+
+        c = (q, qd, cur, bad)
         if d_period is None:
-            (q, qd, cur), _ = jax.lax.scan(lambda c, _: substep(c, None), (q, qd, cur), None,
-                                           length=control_every)
+            c, _ = jax.lax.scan(lambda c, _: substep(c, None), c, None, length=control_every)
         else:
-            (q, qd, cur), _ = jax.lax.scan(substep, (q, qd, cur), d_period)
-        return (q, qd, s_new, cur), record
+            c, _ = jax.lax.scan(substep, c, d_period)
+        q, qd, cur, bad = c
+        return (q, qd, s_new, cur, bad), record
 
     if law_state is None:
         law_state = law.init(gains, measure(0, q0, qd0))
     cur0 = jnp.zeros(n, dtype) if actuator is not None and actuator.mode == "voltage" else jnp.zeros(0, dtype)
-    carry = (q0, qd0, law_state, cur0)
-    rec, cur = scan_periods(control_period, carry, (jnp.arange(steps), dist), steps, checkpoint_every)
-    return to_trajectory(rec, record_every, cur if actuator is not None else None)
+    carry = (q0, qd0, law_state, cur0, jnp.asarray(False))
+    final, (rec, cur, force) = scan_periods(control_period, carry, (jnp.arange(steps), dist), steps,
+                                            checkpoint_every)
+    traj = to_trajectory(rec, record_every, cur if actuator is not None else None, force, final[-1])
+    warn_if_diverged(traj, "simulate")
+    return traj
 
 
-simulate_jit = jax.jit(
-    simulate,
-    static_argnames=("steps", "duration", "dt", "integrator", "control_every", "record_every",
-                     "checkpoint_every"),
-)
+simulate_jit = jit_rollout(simulate)
+"""``jax.jit(simulate, static_argnames=SIMULATE_STATIC_ARGNAMES)``, warning on divergence."""

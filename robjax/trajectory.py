@@ -32,7 +32,6 @@ input takes the default float); ``t`` is cast to that dtype.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import jax
@@ -40,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from robjax._checks import is_concrete, require_finite, require_positive
+from robjax._pytree import pytree_dataclass
 
 __all__ = [
     "Cubic",
@@ -147,11 +147,6 @@ def _hold(t, t_start, t_end, q_start, q_end, q, qd, qdd):
     return tuple(jnp.broadcast_to(x, shape) for x in (q, qd, qdd))
 
 
-def _pytree(cls):
-    """Register ``cls`` as a frozen dataclass pytree (all fields are leaves)."""
-    return jax.tree_util.register_dataclass(dataclasses.dataclass(frozen=True)(cls))
-
-
 # --------------------------------------------------------------------------
 # polynomials
 # --------------------------------------------------------------------------
@@ -164,7 +159,7 @@ def _cubic_coefficients(q0, qf, T, v0, vf):
     return jnp.broadcast_arrays(q0, v0, a2, a3)
 
 
-@_pytree
+@pytree_dataclass
 class Cubic:
     """Cubic point-to-point q(t) = a0 + a1 t + a2 t^2 + a3 t^3 on [0, tf].
 
@@ -219,7 +214,7 @@ def _quintic_coefficients(q0, qf, T, v0, vf, a0, af):
     return jnp.broadcast_arrays(q0, v0, 0.5 * a0, c3, c4, c5)
 
 
-@_pytree
+@pytree_dataclass
 class Quintic:
     """Quintic point-to-point q(t) = sum_{k<=5} a_k t^k on [0, tf]. Build with :func:`quintic`."""
 
@@ -270,18 +265,47 @@ def quintic(q0, qf, tf, v0=0.0, vf=0.0, a0=0.0, af=0.0) -> Quintic:
 # --------------------------------------------------------------------------
 # linear segment with parabolic blends / trapezoidal velocity
 # --------------------------------------------------------------------------
+def _lspb_feasible_velocity(q0, qf, tf, v):
+    """The cruise velocity actually used: ``v`` where it is feasible, else clamped into
+    the feasible range |qf - q0|/tf <= |v| <= 2|qf - q0|/tf with the sign of qf - q0
+    (0 for a joint with qf == q0).
+
+    :func:`lspb` raises for an infeasible v when the values are concrete; under a trace
+    (``jit``, ``vmap``, ``grad`` of the parameters) it cannot, so the trajectory clamps
+    instead and still ends at qf at tf.  A feasible v is passed through untouched (value
+    and gradient); where the magnitude is clipped the gradient with respect to v is zero
+    (with respect to q0, qf, tf it is that of the bound).  The lower end
+    |v| = |qf - q0|/tf is the degenerate tb = 0 (constant velocity, a velocity jump at both
+    ends); the upper end is the triangular profile.
+    """
+    h = qf - q0
+    lo = jnp.abs(h) / tf
+    up = 2.0 * lo
+    eps = 4.0 * jnp.finfo(jnp.result_type(v)).eps
+    moving = h != 0
+    feasible = jnp.where(
+        moving,
+        (jnp.sign(v) == jnp.sign(h)) & (jnp.abs(v) > lo) & (jnp.abs(v) <= up * (1.0 + eps)),
+        v == 0,
+    )
+    clamped = jnp.sign(h) * jnp.clip(jnp.abs(v), lo, up)
+    return jnp.where(feasible, v, clamped)
+
+
 def _lspb_blend(q0, qf, tf, v):
-    """Blend time tb = (q0 - qf + v tf) / v and blend acceleration alpha = v / tb.
+    """Blend time tb = (q0 - qf + v tf) / v and blend acceleration alpha = v / tb, with v
+    the feasible cruise velocity (:func:`_lspb_feasible_velocity`); returns (tb, alpha, v).
 
     A joint with v = 0 (allowed only when qf == q0) stays put: tb = tf / 2, alpha = 0.
     Divisions are made safe before they are taken, so no NaN reaches gradients.
     """
+    v = _lspb_feasible_velocity(q0, qf, tf, v)
     moving = v != 0
     v_safe = jnp.where(moving, v, 1.0)
     tb = jnp.where(moving, (q0 - qf + v * tf) / v_safe, 0.5 * tf)
     positive = tb > 0
     alpha = jnp.where(positive, v / jnp.where(positive, tb, 1.0), 0.0)
-    return tb, alpha
+    return tb, alpha, v
 
 
 def _lspb_eval(t, q0, qf, tf, v):
@@ -293,7 +317,7 @@ def _lspb_eval(t, q0, qf, tf, v):
 
     with alpha = v / tb (q(tb) = q0 + v tb / 2 equals the seed's (q0 + qf)/2 - v(tf/2 - tb)).
     """
-    tb, alpha = _lspb_blend(q0, qf, tf, v)
+    tb, alpha, v = _lspb_blend(q0, qf, tf, v)
     tc = jnp.clip(t, 0.0, tf)
     r = tf - tc
     accel = tc < tb
@@ -308,7 +332,7 @@ def _lspb_eval(t, q0, qf, tf, v):
     return _hold(t, 0.0, tf, q0, qf, q, qd, qdd)
 
 
-@_pytree
+@pytree_dataclass
 class LSPB:
     """Linear segment with parabolic blends of cruise velocity ``v``. Build with :func:`lspb`."""
 
@@ -326,6 +350,12 @@ class LSPB:
     def acceleration(self):
         """Blend acceleration alpha = v / tb (joint shape)."""
         return _lspb_blend(self.q0, self.qf, self.tf, self.v)[1]
+
+    @property
+    def cruise_velocity(self):
+        """The cruise velocity used: ``v``, or ``v`` clamped into the feasible range where a
+        traced construction could not refuse it (see :func:`lspb`)."""
+        return _lspb_blend(self.q0, self.qf, self.tf, self.v)[2]
 
     def __call__(self, t):
         t = _time(t, self.q0.dtype, self.q0.ndim)
@@ -373,6 +403,11 @@ def lspb(q0, qf, tf, v) -> LSPB:
 
     |v| = 2|qf - q0|/tf is the triangular (bang-bang) profile. Infeasible v raises
     a ValueError giving the feasible range. A joint with qf == q0 takes v = 0.
+
+    Under a trace (``jax.jit`` of a function that builds the LSPB from traced values, or
+    ``vmap``/``grad`` over them) the check cannot run: an infeasible v is then clamped into
+    the feasible range with the sign of qf - q0 (``LSPB.cruise_velocity``), so the motion
+    still ends at qf at tf; a feasible v is used as given.
     """
     p = _params("lspb", q0=q0, qf=qf, tf=tf, v=v)
     J = _joint_shape("lspb", p)
@@ -415,7 +450,7 @@ def _trapezoidal_plan(q0, qf, vmax, amax):
     return T, jnp.sign(h) * v
 
 
-@_pytree
+@pytree_dataclass
 class Trapezoidal:
     """Minimum-time trapezoidal velocity profile under (vmax, amax), joints synchronised.
 
@@ -478,7 +513,7 @@ def trapezoidal(q0, qf, vmax, amax) -> Trapezoidal:
 # --------------------------------------------------------------------------
 # via points: clamped cubic spline
 # --------------------------------------------------------------------------
-@_pytree
+@pytree_dataclass
 class ViaPoints:
     """Cubic segments through ``points`` at ``times`` with continuous velocity and
     acceleration (clamped cubic spline). Build with :func:`via_points`.
@@ -582,7 +617,7 @@ def via_points(times, points, v0=0.0, vf=0.0) -> ViaPoints:
 # --------------------------------------------------------------------------
 # simple references
 # --------------------------------------------------------------------------
-@_pytree
+@pytree_dataclass
 class Step:
     """q = q_initial for t < t0 and q_final for t >= t0; qd = qdd = 0 (the impulse is dropped)."""
 
@@ -605,7 +640,7 @@ def step(q_final, t0=0.0, q_initial=0.0) -> Step:
     return Step(**{k: jnp.broadcast_to(v, J) for k, v in p.items()})
 
 
-@_pytree
+@pytree_dataclass
 class Setpoint:
     """Constant reference q(t) = q, qd = qdd = 0."""
 
@@ -623,7 +658,7 @@ def setpoint(q) -> Setpoint:
     return Setpoint(q=_params("setpoint", q=q)["q"])
 
 
-@_pytree
+@pytree_dataclass
 class Sinusoid:
     """q = offset + A sin(w t + phase), w = 2 pi f; defined for all t (no hold)."""
 

@@ -18,8 +18,7 @@ study, as brax's ``DomainRandomizationVmapWrapper`` does), deterministically for
 
 Three operations (``value`` is the nominal leaf, ``x`` a draw):
 
-* ``scale``: value * x (multiplicative; x is clipped at 0, a negative factor is never
-  physical);
+* ``scale``: value * x (multiplicative);
 * ``add``: value + x (additive);
 * ``set``: x (replace the nominal value; ``set_uniform`` is the common case).
 
@@ -30,12 +29,29 @@ every element of the leaf gets its own draw (e.g. each link mass); ``shared=True
 number per sample for the whole leaf.  ``also=("inertia",)`` applies the same factor to other
 leaves with the same leading shape (a link heavier by x is x heavier in inertia too).
 
-Physical validity is kept: after each perturbation, leaves that must be non-negative (masses,
-inertias' scale, friction, motor inertia, resistance, ...) are clipped at 0, strictly positive
-ones (the single joint's M and r, ``coulomb_width``) at 1e-3 of their nominal magnitude,
-Coulomb pairs keep Tc+ >= 0 >= Tc-, and additive perturbations of inertia tensors (which
-could break positive semi-definiteness) are refused.  ``jnp.maximum`` is used, so the
-gradient of a Monte Carlo loss with respect to the nominal plant exists (zero where clipped).
+Physical validity: every sample is physical by construction, or the spec is refused.
+
+* Domains.  Masses, inertias' scale, friction, motor inertia, resistance, ... are
+  non-negative; the single joint's ``M`` and ``r`` and ``coulomb_width`` strictly positive;
+  Coulomb pairs keep Tc+ >= 0 >= Tc-.  A scale factor must be non-negative, and strictly
+  positive for masses and inertias (``mass``, ``payload_mass``, ``m``, ``M``, ``inertia``,
+  ``payload_inertia``, ``motor_inertia``, ``I``, ``Ic``) and the strictly positive leaves, so a
+  mass is never 0 unless it is nominally 0 (a zero link mass can make M(q) singular).
+* Refusal.  A ``set``/``scale`` whose range can leave the domain (e.g.
+  ``set_uniform("mass", -1, 2)``, ``scale("mass", 0.0, 2.0)``) raises ``ValueError`` naming
+  the field and the distribution when it is built; an ``add`` is checked against the nominal
+  value in :func:`sample` (values concrete).  Additive perturbations of inertia tensors
+  (which could break positive semi-definiteness) are refused.
+* Normal draws are N(a, b^2) *conditioned on x >= lower* (``jax.random.truncated_normal``,
+  exact), with ``lower = a - 4 b`` by default, which changes the distribution by a
+  probability of 3.2e-5, so that no rare tail sample can reach 0 or flip a sign.  If
+  ``a - 4 b`` is outside the domain the spec is refused: use ``log_uniform`` (or a narrower
+  normal), or opt into a visibly truncated normal with ``truncate_below=`` a floor inside
+  the domain (e.g. ``scale("M", 1.0, 0.5, "normal", truncate_below=0.2)``: factors >= 0.2).
+* Backstop.  Under a trace (nominal or distribution parameters traced) the value checks
+  cannot run; the result is then clipped to the domain with ``jnp.maximum`` (non-negative
+  at 0, strictly positive at 1e-3 of the nominal magnitude), which a checked spec never
+  reaches.  The gradient of a Monte Carlo loss with respect to the nominal plant exists.
 
 Everything is a pytree (strings are metadata, numbers are leaves), so :func:`sample` works
 under ``jit`` (with ``n`` static) and may be differentiated with respect to the nominal
@@ -44,7 +60,6 @@ plant and the distribution parameters.
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -52,13 +67,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from robjax._checks import is_concrete
+from robjax._pytree import pytree_dataclass, static_field
 
 __all__ = [
     "Perturbation", "NoiseRange", "Spec", "scale", "add", "set_value", "set_uniform",
     "sample", "sample_noise", "sample_with_noise", "valid_fields",
 ]
 
-_OPS = ("scale", "add", "set")
 _DISTRIBUTIONS = ("uniform", "normal", "log_uniform")
 # leaves that must stay >= 0 (over all plants and the DC motor)
 _NONNEGATIVE = {
@@ -69,23 +84,27 @@ _NONNEGATIVE = {
 _POSITIVE = {"M", "r", "coulomb_width"}
 # leaves that only a positive scale keeps valid (positive semi-definite tensors)
 _SCALE_ONLY = {"inertia", "payload_inertia"}
+# leaves a scale factor must keep strictly positive (never 0 unless nominally 0)
+_POSITIVE_FACTOR = _POSITIVE | {"mass", "payload_mass", "m", "M", "inertia", "payload_inertia",
+                                "motor_inertia", "I", "Ic"}
+# probability mass below a - 4 b of a normal, the default truncation
+_NORMAL_SIGMAS = 4.0
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=["a", "b"],
-         meta_fields=["field", "op", "distribution", "shared", "also"])
-@dataclasses.dataclass(frozen=True)
+@pytree_dataclass
 class Perturbation:
     """Perturb leaf ``field`` by ``op`` ("scale", "add", "set") with a draw from
     ``distribution`` ("uniform" U(a, b), "normal" N(a, b^2), "log_uniform" exp U(log a, log b)).
     Build with :func:`scale`, :func:`add`, :func:`set_value` or :func:`set_uniform`."""
 
-    field: str
-    op: str
-    distribution: str
+    field: str = static_field()
+    op: str = static_field()
+    distribution: str = static_field()
     a: Any
     b: Any
-    shared: bool = False
-    also: tuple = ()
+    shared: bool = static_field(default=False)
+    also: tuple = static_field(default=())
+    lower: Any = None  # "normal": draws are conditioned on x >= lower (default a - 4 b)
 
 
 def _check_dist(field, distribution, a, b):
@@ -107,7 +126,67 @@ def _check_dist(field, distribution, a, b):
     return a_, b_
 
 
-def _make(field, op, a, b, distribution, shared, also):
+def _draw_range(p: Perturbation):
+    """(lowest, highest) value a draw of ``p`` can take (numpy, concrete parameters)."""
+    a, b = np.asarray(p.a, dtype=float), np.asarray(p.b, dtype=float)
+    if p.distribution == "normal":
+        lo = a - _NORMAL_SIGMAS * b if p.lower is None else np.asarray(p.lower, dtype=float)
+        return np.broadcast_arrays(lo, np.full(np.broadcast(a, b).shape, np.inf))
+    return np.broadcast_arrays(a, b)
+
+
+def _describe(p: Perturbation) -> str:
+    d = f"{p.op}({p.field!r}, {np.asarray(p.a)}, {np.asarray(p.b)}, {p.distribution!r})"
+    if p.distribution == "normal":
+        lo = "a - 4 b" if p.lower is None else f"truncate_below={np.asarray(p.lower)}"
+        d += f" (normal draws are conditioned on x >= {lo})"
+    return d
+
+
+def _refuse(p: Perturbation, why: str, hint: str = ""):
+    raise ValueError(f"{p.field}: {_describe(p)} {why}{hint}")
+
+
+_NORMAL_HINT = ("; use distribution='log_uniform', a narrower normal, or opt into truncation "
+                "with truncate_below=<a floor inside the domain>")
+
+
+def _check_value_range(p: Perturbation, lo, hi, what: str):
+    """Refuse if the leaf values [lo, hi] a draw can produce leave the field's domain."""
+    hint = _NORMAL_HINT if p.distribution == "normal" else ""
+    if p.field in _POSITIVE and np.any(lo <= 0):
+        _refuse(p, f"can make {what} <= 0 (lowest {np.min(lo):g}); {p.field} must be positive", hint)
+    if p.field in _NONNEGATIVE and np.any(lo < 0):
+        _refuse(p, f"can make {what} negative (lowest {np.min(lo):g}); {p.field} must be "
+                   "non-negative", hint)
+    if p.field == "coulomb":
+        lo, hi = np.asarray(lo), np.asarray(hi)
+        if lo.shape[-1:] != (2,):
+            if np.any(lo != 0) or np.any(hi != 0):
+                _refuse(p, "gives Tc+ and Tc- the same value; coulomb needs (Tc+ >= 0, "
+                           "Tc- <= 0) per joint: give the range per column, shape (..., 2)")
+        elif np.any(lo[..., 0] < 0) or np.any(hi[..., 1] > 0):
+            _refuse(p, f"can break Tc+ >= 0 >= Tc- of {what}", hint)
+
+
+def _check_construction(p: Perturbation):
+    """Domain checks that need no nominal value: the factor of a scale, the value of a set."""
+    if not (is_concrete(p.a) and is_concrete(p.b) and is_concrete(p.lower)):
+        return
+    lo, hi = _draw_range(p)
+    if p.op == "scale":
+        hint = _NORMAL_HINT if p.distribution == "normal" else ""
+        if p.field in _POSITIVE_FACTOR and np.any(lo <= 0):
+            _refuse(p, f"can draw a factor <= 0 (lowest {np.min(lo):g}), which makes "
+                       f"{p.field} 0 or negative; its factor must be positive", hint)
+        if np.any(lo < 0):
+            _refuse(p, f"can draw a negative factor (lowest {np.min(lo):g}), which flips the "
+                       "sign of the leaf; use add or set_value", hint)
+    elif p.op == "set" and p.field != "coulomb":
+        _check_value_range(p, lo, hi, "the value")
+
+
+def _make(field, op, a, b, distribution, shared, also, truncate_below=None):
     if not isinstance(field, str):
         raise ValueError(f"field must be a plant field name (str), got {field!r}")
     also = tuple(also)
@@ -117,27 +196,46 @@ def _make(field, op, a, b, distribution, shared, also):
         raise ValueError(f"{field}: an additive perturbation may break positive "
                          f"semi-definiteness; use scale({field!r}, ...)")
     a_, b_ = _check_dist(field, distribution, a, b)
-    return Perturbation(field, op, distribution, a_, b_, bool(shared), also)
+    lower = None
+    if truncate_below is not None:
+        if distribution != "normal":
+            raise ValueError(f"{field}: truncate_below applies to distribution='normal' only, "
+                             f"got {distribution!r}")
+        lower = jnp.asarray(truncate_below, a_.dtype)
+        if is_concrete(lower) and not np.all(np.isfinite(np.asarray(lower))):
+            raise ValueError(f"{field}: truncate_below must be finite, got {truncate_below}")
+    p = Perturbation(field, op, distribution, a_, b_, bool(shared), also, lower)
+    _check_construction(p)
+    return p
 
 
 def scale(field: str, low, high, distribution: str = "uniform", *, shared: bool = False,
-          also=()) -> Perturbation:
-    """value -> value * x, x ~ distribution(low, high) (for "normal": mean, std), x >= 0."""
-    return _make(field, "scale", low, high, distribution, shared, also)
+          also=(), truncate_below=None) -> Perturbation:
+    """value -> value * x, x ~ distribution(low, high) (for "normal": mean, std).
+
+    The factor must stay >= 0, and > 0 for masses, inertias and strictly positive leaves
+    (module docstring); ``truncate_below`` (normal only) conditions x >= it instead of
+    x >= mean - 4 std."""
+    return _make(field, "scale", low, high, distribution, shared, also, truncate_below)
 
 
-def add(field: str, low, high, distribution: str = "uniform", *, shared: bool = False) -> Perturbation:
-    """value -> value + x, x ~ distribution(low, high) (for "normal": mean, std)."""
-    return _make(field, "add", low, high, distribution, shared, ())
+def add(field: str, low, high, distribution: str = "uniform", *, shared: bool = False,
+        truncate_below=None) -> Perturbation:
+    """value -> value + x, x ~ distribution(low, high) (for "normal": mean, std); checked
+    against the nominal value in :func:`sample`."""
+    return _make(field, "add", low, high, distribution, shared, (), truncate_below)
 
 
-def set_value(field: str, low, high, distribution: str = "uniform", *, shared: bool = False) -> Perturbation:
-    """value -> x, x ~ distribution(low, high) (for "normal": mean, std)."""
-    return _make(field, "set", low, high, distribution, shared, ())
+def set_value(field: str, low, high, distribution: str = "uniform", *, shared: bool = False,
+              truncate_below=None) -> Perturbation:
+    """value -> x, x ~ distribution(low, high) (for "normal": mean, std), inside the field's
+    domain (module docstring)."""
+    return _make(field, "set", low, high, distribution, shared, (), truncate_below)
 
 
 def set_uniform(field: str, low, high, *, shared: bool = False) -> Perturbation:
-    """value -> x ~ U(low, high), e.g. ``set_uniform("payload_mass", 0.0, 2.0)``."""
+    """value -> x ~ U(low, high), e.g. ``set_uniform("payload_mass", 0.0, 2.0)``; a range
+    outside the field's domain (a negative mass) is refused."""
     return set_value(field, low, high, "uniform", shared=shared)
 
 
@@ -170,8 +268,15 @@ def _draw(key, p: Perturbation, shape, dtype):
     if p.distribution == "uniform":
         u = jax.random.uniform(key, shape, dtype)
         return p.a + (p.b - p.a) * u
-    if p.distribution == "normal":
-        return p.a + p.b * jax.random.normal(key, shape, dtype)
+    if p.distribution == "normal":  # N(a, b^2) conditioned on x >= lower
+        a, b = jnp.asarray(p.a, dtype), jnp.asarray(p.b, dtype)
+        lower = a - _NORMAL_SIGMAS * b if p.lower is None else jnp.asarray(p.lower, dtype)
+        spread = b > 0
+        b_safe = jnp.where(spread, b, 1.0)
+        z_lo = jnp.where(spread, (lower - a) / b_safe, -jnp.inf) if p.lower is not None else \
+            jnp.asarray(-_NORMAL_SIGMAS, dtype)
+        z = jax.random.truncated_normal(key, z_lo, jnp.inf, shape, dtype)
+        return a + b * z
     u = jax.random.uniform(key, shape, dtype)
     la, lb = jnp.log(p.a), jnp.log(p.b)
     return jnp.exp(la + (lb - la) * u)
@@ -193,12 +298,32 @@ def _check_field(plant, name, valid):
                          f"valid fields: {', '.join(valid)}")
 
 
+def _check_against_nominal(p: Perturbation, nominal):
+    """Domain check of an add (nominal + draw) or a coulomb set, values concrete."""
+    if p.op not in ("add", "set") or (p.op == "set" and p.field != "coulomb"):
+        return
+    if not all(is_concrete(x) for x in (p.a, p.b, p.lower, nominal)):
+        return
+    lo, hi = _draw_range(p)
+    v = np.asarray(nominal, dtype=float)
+    try:
+        lo, hi = (np.broadcast_to(x, v.shape) for x in (lo, hi))
+    except ValueError:
+        return  # the shape error is raised by the draw itself
+    if p.op == "add":
+        _check_value_range(p, v + lo, v + hi, "the perturbed value")
+    else:
+        _check_value_range(p, lo, hi, "the value")
+
+
 def sample(plant, spec: Spec, key, n: int):
     """``n`` perturbed copies of ``plant`` as one batched plant (every leaf gets a leading
     axis of length n), deterministic for a given ``key``.
 
     Raises ``ValueError`` for a field the plant does not have (naming it and listing the
-    valid ones), a perturbation whose ``also`` leaf has an incompatible shape, or a bad n.
+    valid ones), an ``add`` (or a Coulomb ``set``) that can leave the field's physical
+    domain (module docstring), a perturbation whose ``also`` leaf has an incompatible
+    shape, or a bad n.
     """
     if not isinstance(n, int) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
@@ -211,6 +336,7 @@ def sample(plant, spec: Spec, key, n: int):
         _check_field(plant, p.field, valid)
         for other in p.also:
             _check_field(plant, other, valid)
+        _check_against_nominal(p, getattr(plant, p.field))
     values = {name: jnp.asarray(getattr(plant, name)) for name in valid}
     nominal = dict(values)
     batch = {k: jnp.broadcast_to(v, (n,) + v.shape) for k, v in values.items()}

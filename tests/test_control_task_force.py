@@ -113,32 +113,33 @@ def test_velocity_control_torque_servo_planar2_converges():
 FQ0 = jnp.array([-0.4, 1.4])  # tool at x ~ 1.461, y ~ 0.452
 WALL = envm.wall(point=[1.5, 0.0, 0.0], normal=[-1.0, 0.0, 0.0], stiffness=1000.0, damping=50.0)
 FD = jnp.array([10.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # push the wall along +x with 10 N
-sim_env = jax.jit(envm.simulate_with_environment, static_argnames=("dt", "steps", "record_every"))
 
 
 def _force_run(model, gains, steps=3000, env=WALL):
+    """The contact loop through simulate: -J^T F_tip in the dynamics, F_tip measured by the
+    law and recorded in Trajectory.contact_wrench."""
     law = ForceControl(model, FD)
-    return sim_env(P2, law, gains, trajectory.setpoint(FQ0), (FQ0, jnp.zeros(2)), env,
-                   dt=1e-3, steps=steps, record_every=10)
+    return simulate_jit(P2, law, gains, trajectory.setpoint(FQ0), (FQ0, jnp.zeros(2)), dt=1e-3,
+                        steps=steps, record_every=10, environment=env)
 
 
 def test_force_control_reaches_fd_against_wall():
     # lecture 10 ideal case: exact gravity model, no sensor feedback -> F_tip = F_d
     tr = _force_run(P2, ForceGains(kd=5.0))
-    F = np.asarray(tr.log[1])
+    F = np.asarray(tr.contact_wrench)
     assert F[0, 0] == 0.0 and np.abs(tr.qd[-1]).max() < 1e-4
     np.testing.assert_allclose(F[-1, :2], [10.0, 0.0], atol=1e-3)
     # gravity model 20 % light and a posture PD: the integral removes the force error
     light = planar(2, masses=[0.8, 0.8])
     tr = _force_run(light, ForceGains(kf=20.0, kp=20.0, kd=10.0))
-    np.testing.assert_allclose(np.asarray(tr.log[1])[-1, :2], [10.0, 0.0], atol=1e-3)
+    np.testing.assert_allclose(np.asarray(tr.contact_wrench)[-1, :2], [10.0, 0.0], atol=1e-3)
 
 
 def test_force_control_without_integral_error_matches_statics():
     light = planar(2, masses=[0.8, 0.8])
     gains = ForceGains(kf=0.0, kp=20.0, kd=10.0)
     tr = _force_run(light, gains)
-    q_ss, F_ss = tr.q[-1], np.asarray(tr.log[1])[-1]
+    q_ss, F_ss = tr.q[-1], np.asarray(tr.contact_wrench)[-1]
     assert np.abs(tr.qd[-1]).max() < 1e-4  # (a slow residual settling of ~3e-5 rad/s)
     dF = predicted_force_error(P2, ForceControl(light, FD), gains, q_ss, FQ0, rows=XY)
     np.testing.assert_allclose(F_ss - np.asarray(FD), dF, atol=2e-3)
@@ -185,7 +186,7 @@ def test_force_law_jit_vmap_grad_smooth_wall():
     def final_force(kf, k_w):
         e = envm.wall([1.47, 0.0, 0.0], [-1.0, 0.0, 0.0], k_w, 50.0, smooth=True, width=1e-3)
         tr = _force_run(light, ForceGains(kf=kf, kp=20.0, kd=10.0), steps=300, env=e)
-        return tr.log[1][-1, 0]
+        return tr.contact_wrench[-1, 0]
 
     kfs = jnp.array([0.0, 5.0 - 1e-3, 5.0, 5.0 + 1e-3])
     vals, (gkf, gkw) = jax.jit(jax.vmap(jax.value_and_grad(final_force, argnums=(0, 1)), in_axes=(0, None)))(

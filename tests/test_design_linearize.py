@@ -12,7 +12,7 @@ from robjax.control.protocol import ControlLaw, control_law
 from robjax.simulate import simulate
 
 
-@partial(control_law, data=("model",))
+@control_law
 class _ExactComputedTorque(ControlLaw):
     """u = M(q)(qdd_d + KD e' + KP e) + n(q, qd), written out here so this test is independent."""
 
@@ -24,7 +24,7 @@ class _ExactComputedTorque(ControlLaw):
         return dyn.mass_matrix(self.model, m.q) @ a + dyn.bias(self.model, m.q, m.qd), state
 
 
-@partial(control_law, data=("model",))
+@control_law
 class _PDGravity(ControlLaw):
     model: object
 
@@ -33,7 +33,7 @@ class _PDGravity(ControlLaw):
         return kp * (r.q - m.q) - kd * m.qd + dyn.gravity(self.model, m.q), state
 
 
-@partial(control_law, data=())
+@control_law
 class _PID(ControlLaw):
     """PID with the integral as explicit state, Euler-integrated every control period dt=1e-3."""
 

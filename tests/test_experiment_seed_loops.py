@@ -41,7 +41,7 @@ def test_lecture10_numbers(run):
     l10 = s["lecture10"]
     kd = 2 * math.sqrt(0.5 * 9) - 0.1
     assert l10["critical_kd"] == pytest.approx(kd, rel=1e-12)
-    assert kd == pytest.approx(4.1426, abs=1e-4)
+    assert l10["critical_kd"] == pytest.approx(4.1426, abs=1e-4)  # lecture 10: k_D at k_P = 9
     assert "4.142641" in (out / "summary.md").read_text()
     for re_, im in l10["critical_poles"]:  # double pole at -sqrt(kP/M)
         assert re_ == pytest.approx(-math.sqrt(9 / 0.5), rel=1e-6) and abs(im) < 1e-6
@@ -64,11 +64,11 @@ def test_routh_numbers(run):
     M, b, kP, kD = 0.5, 0.1, 2.205, 2.0
     bound = (b + kD) * kP / M
     assert rr["ki_max"] == pytest.approx(bound, rel=1e-12)
+    assert rr["ki_max"] == pytest.approx(9.261, abs=1e-9)  # (0.1 + 2) 2.205 / 0.5
     assert f"{bound:.6f}" in (out / "summary.md").read_text()
     assert rr["ki_zero_crossing"] == pytest.approx(bound, rel=1e-3)
     assert rr["sweep_matches_pid_stable"]
     inside, outside = rr["cases"]["inside"], rr["cases"]["outside"]
-    assert inside["ki"] == pytest.approx(0.95 * bound) and outside["ki"] == pytest.approx(1.05 * bound)
     assert inside["routh_stable"] and inside["pid_stable"] and inside["routh_n_rhp"] == 0
     assert inside["max_real_pole"] < 0 < outside["max_real_pole"]
     assert not outside["routh_stable"] and not outside["pid_stable"] and outside["routh_n_rhp"] == 2

@@ -527,3 +527,52 @@ def test_soft_saturation_fraction_converges_and_differentiates():
     gb = jax.vmap(jax.grad(lambda k: metrics.soft_saturation_fraction(t, k * jnp.sin(t), 1.0)))(
         jnp.array([0.5, 1.5, 3.0]))
     assert np.all(np.isfinite(np.asarray(gb)))
+
+
+# --- batch statistics and loss guards (issue 9) --------------------------------------------
+def test_cvar_convention_tail_count_jit_and_grad():
+    x = jnp.arange(1.0, 11.0)  # 1 .. 10
+    assert float(metrics.cvar(x, 0.9)) == 10.0  # worst 10 % of 10 samples: the maximum
+    assert float(metrics.cvar(x, 0.8)) == 9.5
+    assert float(metrics.cvar(x, 0.0)) == pytest.approx(5.5)  # alpha = 0: the mean
+    y = jnp.arange(30.0)
+    assert float(metrics.cvar(y, 0.9)) == pytest.approx(28.0)  # k = 3, not 4 from 3.0000000000000004
+    assert float(metrics.cvar(jnp.arange(64.0), 0.9)) == pytest.approx(np.mean(np.arange(57, 64)))  # k = 7
+    assert float(jax.jit(metrics.cvar)(x, 0.8)) == 9.5  # traced alpha too
+    g = jax.grad(lambda v: metrics.cvar(v, 0.8))(x)
+    np.testing.assert_array_equal(g, np.r_[np.zeros(8), 0.5, 0.5])
+    with pytest.raises(ValueError, match="alpha must be in"):
+        metrics.cvar(x, 1.0)
+    with pytest.raises(ValueError, match="empty"):
+        metrics.cvar(jnp.zeros(0))
+
+
+def test_bounded_is_a_smooth_finite_cap():
+    cap = 10.0
+    x = jnp.array([0.0, 0.1, 5.0, 1e3, jnp.inf])
+    b = metrics.bounded(x, cap)
+    assert np.all(np.isfinite(b)) and float(b[-1]) == cap and np.all(np.diff(np.asarray(b)) >= 0)
+    assert float(b[1]) == pytest.approx(0.1, rel=1e-3)
+    g = jax.vmap(jax.grad(lambda v: metrics.bounded(v, cap)))(x)
+    assert np.all(np.isfinite(g)) and float(g[0]) == 1.0 and float(g[-1]) == 0.0
+    with pytest.raises(ValueError, match="cap must be positive"):
+        metrics.bounded(x, 0.0)
+
+
+def test_penalise_divergence_and_count():
+    values = jnp.array([1.0, jnp.nan, 3.0, jnp.inf, 5.0])
+    diverged = jnp.array([False, False, True, False, False])
+    out = metrics.penalise_divergence(values, diverged, 100.0)
+    np.testing.assert_array_equal(out, [1.0, 100.0, 100.0, 100.0, 5.0])
+    assert int(metrics.divergence_count(values, diverged)) == 3
+    assert int(metrics.divergence_count(values)) == 2
+    # gradient: finite, zero on penalised samples, one elsewhere (also under jit)
+    g = jax.jit(jax.grad(lambda v: jnp.sum(metrics.penalise_divergence(v, diverged, 100.0))))(values)
+    np.testing.assert_array_equal(g, [1.0, 0.0, 0.0, 0.0, 1.0])
+    # per-sample rows: one bad entry penalises the whole sample
+    rows = jnp.array([[1.0, 2.0], [jnp.nan, 0.0]])
+    np.testing.assert_array_equal(metrics.penalise_divergence(rows, penalty=7.0), [[1.0, 2.0], [7.0, 7.0]])
+    with pytest.raises(ValueError, match="diverged must have shape"):
+        metrics.penalise_divergence(values, jnp.array([True]), 1.0)
+    with pytest.raises(ValueError, match="penalty must be finite"):
+        metrics.penalise_divergence(values, None, jnp.inf)

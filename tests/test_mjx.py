@@ -73,7 +73,7 @@ def test_plain_mujoco_loads_shipped_files():
         assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
 
 
-@control_law(data=("model",))
+@control_law
 class ComputedTorque(ControlLaw):
     """tau = M(q) (qdd_d + KP e + KD e') + n(q, qd) on the law's own model (here an MjxPlant)."""
 

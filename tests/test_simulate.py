@@ -14,14 +14,14 @@ from scipy import signal
 from robjax import actuators as act
 from robjax import uncertainty as U
 from robjax.control import PD, PDGains
-from robjax.control.protocol import ControlLaw, _law
+from robjax.control.protocol import ControlLaw, control_law
 from robjax.plants import planar, puma560, single_joint
 from robjax.simulate import (Actuator, band_limited_noise, disturbance_key, noise, simulate,
                              simulate_jit)
 from robjax.trajectory import setpoint
 
 
-@_law
+@control_law
 class LogMeasurement(ControlLaw):
     """PD whose log is the (noisy) measurement the law saw."""
 
@@ -32,7 +32,7 @@ class LogMeasurement(ControlLaw):
         return measurement.q, measurement.qd
 
 
-@_law
+@control_law
 class Constant(ControlLaw):
     """Open loop: the command is the gains (e.g. a motor voltage)."""
 
@@ -280,6 +280,7 @@ def test_checkpointing_gives_the_same_values_and_gradients():
     (dict(dt=-1e-3, steps=10), "dt"),
     (dict(dt=1e-3, steps=0), "steps"),
     (dict(dt=1e-3), "steps"),
+    (dict(dt=1e-3, steps=10, duration=0.01), "duration"),
     (dict(dt=1e-3, steps=10, integrator="midpoint"), "integrator"),
     (dict(dt=1e-3, steps=10, control_every=0), "control_every"),
     (dict(dt=1e-3, steps=10, record_every=3), "record_every"),

@@ -482,3 +482,27 @@ def test_step_setpoint_sinusoid_values():
 def test_bad_input_raises_value_error_naming_argument(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+@pytest.mark.parametrize("v", [0.3, 1.5, -0.7, 0.0])
+def test_lspb_infeasible_velocity_under_jit_is_clamped_and_ends_at_qf(v):
+    """Under jit the constructor cannot refuse an infeasible v (feasible: 0.5 < v <= 1 here):
+    the cruise velocity is clamped, the motion still goes from q0 to qf in tf."""
+    q0, qf, tf = 0.0, 1.0, 2.0
+    f = jax.jit(lambda v, t: tr.lspb(q0, qf, tf, v)(t))
+    q, qd, _ = f(v, jnp.asarray(tf))
+    assert float(q) == pytest.approx(qf, abs=1e-12)
+    q_grid = np.asarray(f(v, jnp.linspace(0.0, tf, 2001))[0])
+    assert q_grid[0] == 0.0 and np.all(np.diff(q_grid) >= -1e-12)  # monotone, no jump back
+    assert np.max(np.abs(np.diff(q_grid))) < 2e-3  # continuous (|v| <= 1 on a 1e-3 s grid)
+    vc = float(jax.jit(lambda v: tr.lspb(q0, qf, tf, v).cruise_velocity)(v))
+    assert 0.5 <= vc <= 1.0
+
+
+def test_lspb_feasible_velocity_is_untouched_under_jit():
+    f = jax.jit(lambda v, t: tr.lspb(0.0, 1.0, 2.0, v)(t))
+    t = jnp.linspace(0.0, 2.0, 11)
+    for a, b in zip(f(0.75, t), tr.lspb(0.0, 1.0, 2.0, 0.75)(t)):
+        np.testing.assert_array_equal(a, b)
+    g = jax.grad(lambda v: tr.lspb(0.0, 1.0, 2.0, v)(0.5)[0])(0.75)
+    assert np.isfinite(g) and g != 0

@@ -48,6 +48,7 @@ from robjax.control.centralized import (
     PDGravity,
 )
 from robjax.control.force import ForceControl, ForceGains, predicted_force_error
+from robjax._pytree import static_field
 from robjax.control._pid import PI, PID, P, PIDState, pid
 from robjax.control.gains import EquilibriumGains, PDGains, PGains, PIDGains, PIGains
 from robjax.control.protocol import (
@@ -91,7 +92,7 @@ from robjax.control.reference_compensation import (
 
 __all__ = [
     "PD", "ControlLaw", "Measurement", "PDGains", "Reference", "Saturate", "Sum",
-    "apply_gain", "control_law", "saturate", "with_feedforward",
+    "apply_gain", "control_law", "static_field", "saturate", "with_feedforward",
     "P", "PI", "PID", "pid", "PGains", "PIGains", "PIDGains", "PIDState", "EquilibriumGains",
     "PositionCascade", "PositionVelocityCascade", "PositionVelocityAccelerationCascade",
     "PIDD2", "PIDD2Gains", "PrecomputedTorque", "StateVariableFilter",

@@ -30,13 +30,13 @@ per-joint vectors or matrices (:func:`robjax.control.protocol.apply_gain`), the 
 """
 from __future__ import annotations
 
-from functools import partial
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
 from robjax.control.gains import PGains, PIDGains, PIGains
-from robjax.control.protocol import ControlLaw, _law, apply_gain
+from robjax.control.protocol import ControlLaw, apply_gain
+from robjax._pytree import pytree_dataclass, static_field
 
 _DERIVATIVE = ("error", "measurement")
 _ANTI_WINDUP = ("none", "clamping", "back_calculation")
@@ -95,10 +95,12 @@ def _errors(measurement, reference, derivative):
     return e, ed
 
 
-@partial(_law, data=("limit",), meta=())
+@pytree_dataclass
 class P(ControlLaw):
     """Proportional law tau = sat(K_P e), e = q_d - q (lee-meen408 lecture 10, the spring
     term of PD); ``limit`` (optional) is the torque limit."""
+
+    gains_type = PGains
 
     limit: Any = None
 
@@ -107,13 +109,15 @@ class P(ControlLaw):
         return _saturate(apply_gain(gains.kp, e), self.limit), state
 
 
-@partial(_law, data=("limit",), meta=("anti_windup",))
+@pytree_dataclass
 class PI(ControlLaw):
     """PI law u = sat(K_P e + K_I integral(e)) with optional anti-windup (module docstring;
     taghirad ch. 6 "The effect of actuator limitation").  State: :class:`PIDState`."""
 
+    gains_type = PIGains
+
     limit: Any = None
-    anti_windup: str = "none"
+    anti_windup: str = static_field(default="none")
 
     def __post_init__(self):
         _check("error", self.anti_windup, self.limit)
@@ -131,7 +135,7 @@ class PI(ControlLaw):
         return state.integral
 
 
-@partial(_law, data=("limit",), meta=("derivative", "anti_windup"))
+@pytree_dataclass
 class PID(ControlLaw):
     """PID law (lee-meen408 lecture 10 "PID control"; taghirad ch. 6):
 
@@ -145,9 +149,11 @@ class PID(ControlLaw):
     State: :class:`PIDState`; ``log`` records the integral action I.
     """
 
+    gains_type = PIDGains
+
     limit: Any = None
-    derivative: str = "error"
-    anti_windup: str = "none"
+    derivative: str = static_field(default="error")
+    anti_windup: str = static_field(default="none")
 
     def __post_init__(self):
         _check(self.derivative, self.anti_windup, self.limit)

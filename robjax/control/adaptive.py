@@ -9,15 +9,15 @@ in which the inverse dynamics are linear, and the initial estimate is the model'
 """
 from __future__ import annotations
 
-from functools import partial
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from robjax import dynamics as dyn
-from robjax.control.protocol import ControlLaw, _law, apply_gain
+from robjax.control.protocol import ControlLaw, apply_gain
 from robjax.control.robust import _as_matrix, lyapunov_matrix
+from robjax._pytree import pytree_dataclass, static_field
 
 
 def apply_inverse_gain(G, x):
@@ -60,7 +60,7 @@ class AdaptiveState(NamedTuple):
     valid: Any  # 1.0 once a previous sample exists
 
 
-@partial(_law, data=("model",), meta=("dt", "use_desired_acceleration"))
+@pytree_dataclass
 class AdaptiveInverseDynamics(ControlLaw):
     """Taghirad ch. 6 adaptive IDC, with q̃ = q − q_d and ε = [q̃; q̃']:
 
@@ -77,9 +77,11 @@ class AdaptiveInverseDynamics(ControlLaw):
     differences amplify velocity noise: prefer q''_d (or :class:`SlotineLi`) with noisy q'.
     """
 
+    gains_type = AdaptiveGains
+
     model: Any
-    dt: float
-    use_desired_acceleration: bool = False
+    dt: float = static_field()
+    use_desired_acceleration: bool = static_field(default=False)
 
     def init(self, gains, measurement):
         q = jnp.asarray(measurement.q)
@@ -146,7 +148,7 @@ class SlotineLiLog(NamedTuple):
     s: Any
 
 
-@partial(_law, data=("model",), meta=("dt",))
+@pytree_dataclass
 class SlotineLi(ControlLaw):
     """Slotine & Li (1987) passivity-based adaptive control, e = q_d − q:
 
@@ -158,8 +160,10 @@ class SlotineLi(ControlLaw):
     Y is :func:`slotine_li_regressor` of ``model``; since θ -> Y θ is linear the law evaluates
     Y θ̂ as the model torque at θ̂ and Yᵀs by one vjp, without forming Y."""
 
+    gains_type = SlotineLiGains
+
     model: Any
-    dt: float
+    dt: float = static_field()
 
     def init(self, gains, measurement):
         return dyn.inertial_parameters(self.model).astype(jnp.asarray(measurement.q).dtype)

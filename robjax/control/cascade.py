@@ -32,14 +32,15 @@ measured q̇, q̈ of the :class:`~robjax.control.protocol.Measurement`).
 """
 from __future__ import annotations
 
-from functools import partial
+import dataclasses
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 from jax.scipy.linalg import expm
 
 from robjax import dynamics as dyn
-from robjax.control.protocol import ControlLaw, _law
+from robjax.control.protocol import ControlLaw
+from robjax._pytree import pytree_dataclass, static_field
 
 _ESTIMATORS = ("measured", "filter")
 
@@ -101,11 +102,13 @@ def _svf_init(theta):
     return jnp.stack([theta, jnp.zeros_like(theta), theta], axis=-1)  # at rest at the first sample
 
 
-@partial(_law, data=("dt", "Kr"), meta=())
+@pytree_dataclass
 class StateVariableFilter(ControlLaw):
     """The filter alone as a (zero-output) law whose ``log`` is the estimate
     (θ_f, θ̇_f, θ̈_f) of θ = K_r q at each sample (state: (z, last estimate)); gains :class:`StateVariableFilterGains`.  Use it to
     inspect the estimator in a rollout (Melchiorri's trapezoidal-velocity example, slide 40)."""
+
+    gains_type = StateVariableFilterGains
 
     dt: Any
     Kr: Any = 1.0
@@ -148,8 +151,19 @@ def _check_model(feedforward, model):
         raise ValueError("feedforward=True needs model=robjax.design.DCMotorJoint(km, Tm)")
 
 
+@dataclasses.dataclass(frozen=True)
 class _Cascade(ControlLaw):
-    """Shared plumbing: argument checks, motor-side signals, filter, PI integrator."""
+    """Shared fields and plumbing of the cascades: argument checks, motor-side signals,
+    filter, PI integrator.  ``dt`` control period, ``Kr`` gear ratio (θ = K_r q),
+    ``model`` a :class:`robjax.design.DCMotorJoint` for feedforward, ``filter`` the
+    state-variable filter gains for ``estimator="filter"``."""
+
+    dt: Any
+    Kr: Any = 1.0
+    model: Any = None
+    filter: Any = None
+    feedforward: bool = static_field(default=False)
+    estimator: str = static_field(default="measured")
 
     def __post_init__(self):
         _check_model(self.feedforward, self.model)
@@ -182,7 +196,7 @@ class _Cascade(ControlLaw):
         return state.integral
 
 
-@partial(_law, data=("dt", "Kr", "model", "filter"), meta=("feedforward", "estimator"))
+@pytree_dataclass
 class PositionCascade(_Cascade):
     """Position feedback with a PI (Melchiorri slides 22-29), gains ``robjax.design.PositionLoop``:
 
@@ -194,13 +208,6 @@ class PositionCascade(_Cascade):
     ``model = DCMotorJoint(k_m, T_m)`` and then θ ≡ θ_d for a perfect model.
     """
 
-    dt: Any
-    Kr: Any = 1.0
-    model: Any = None
-    filter: Any = None
-    feedforward: bool = False
-    estimator: str = "measured"
-
     def step(self, gains, state, measurement, reference):
         theta, _, _, (thd_, thd_d, thd_dd), z = self._signals(state, measurement, reference)
         x = gains.kTP * thd_ - gains.kTP * theta
@@ -210,7 +217,7 @@ class PositionCascade(_Cascade):
         return v, state
 
 
-@partial(_law, data=("dt", "Kr", "model", "filter"), meta=("feedforward", "estimator"))
+@pytree_dataclass
 class PositionVelocityCascade(_Cascade):
     """Position (P) + velocity (PI) loops (Melchiorri slides 30-33), gains
     ``robjax.design.PositionVelocityLoops``:
@@ -225,13 +232,6 @@ class PositionVelocityCascade(_Cascade):
     T_V = T_m it makes θ ≡ θ_d for a perfect model.  θ̇ is measured or filtered (``estimator``).
     """
 
-    dt: Any
-    Kr: Any = 1.0
-    model: Any = None
-    filter: Any = None
-    feedforward: bool = False
-    estimator: str = "measured"
-
     def step(self, gains, state, measurement, reference):
         theta, thd, _, (th_d, thd_d, thdd_d), z = self._signals(state, measurement, reference)
         theta_r = gains.kTP * th_d
@@ -241,7 +241,7 @@ class PositionVelocityCascade(_Cascade):
         return self._pi(gains.KV, gains.TV, x, state, z)
 
 
-@partial(_law, data=("dt", "Kr", "model", "filter"), meta=("feedforward", "estimator"))
+@pytree_dataclass
 class PositionVelocityAccelerationCascade(_Cascade):
     """Position + velocity + acceleration (PI) loops (Melchiorri slides 34-38), gains
     ``robjax.design.PositionVelocityAccelerationLoops``:
@@ -257,12 +257,7 @@ class PositionVelocityAccelerationCascade(_Cascade):
     filter (slide 39); the closed loop then has the filter's two poles as well.
     """
 
-    dt: Any
-    Kr: Any = 1.0
-    model: Any = None
-    filter: Any = None
-    feedforward: bool = False
-    estimator: str = "filter"
+    estimator: str = static_field(default="filter")
 
     def step(self, gains, state, measurement, reference):
         theta, thd, thdd, (th_d, thd_d, thdd_d), z = self._signals(state, measurement, reference)
@@ -286,7 +281,7 @@ class PIDD2Gains(NamedTuple):
     am1: Any
 
 
-@partial(_law, data=("dt", "Kr", "model", "filter"), meta=("feedforward", "estimator"))
+@pytree_dataclass
 class PIDD2(_Cascade):
     """PIDD² with velocity / acceleration feedforward (Melchiorri slides 62-65):
 
@@ -298,12 +293,10 @@ class PIDD2(_Cascade):
     a'_2 = a_2 + T_m/k_m, a'_1 = a_1 + 1/k_m: zero error for d = 0.  Gains :class:`PIDD2Gains`.
     """
 
-    dt: Any
-    Kr: Any = 1.0
-    model: Any = None
-    filter: Any = None
-    feedforward: bool = True
-    estimator: str = "filter"
+    gains_type = PIDD2Gains
+
+    feedforward: bool = static_field(default=True)
+    estimator: str = static_field(default="filter")
 
     def step(self, gains: PIDD2Gains, state, measurement, reference):
         theta, thd, thdd, (th_d, thd_d, thdd_d), z = self._signals(state, measurement, reference)
@@ -320,7 +313,7 @@ class PIDD2(_Cascade):
 # --------------------------------------------------------------------------------------
 # centralized pre-computed torque feedforward
 # --------------------------------------------------------------------------------------
-@partial(_law, data=("plant", "motors", "inertia", "damping"), meta=())
+@pytree_dataclass
 class PrecomputedTorque(ControlLaw):
     """Centralized pre-computed torque feedforward (Melchiorri slides 66-67), in volts:
 

@@ -22,15 +22,14 @@ entry is a scalar, a per-joint vector or a matrix (see :func:`apply_gain`).
 """
 from __future__ import annotations
 
-from functools import partial
 from typing import Any, NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from robjax import dynamics as dyn
-from robjax.control.protocol import ControlLaw, _law, apply_gain
 from robjax.control.gains import EquilibriumGains, PDGains, PIDGains
+from robjax.control.protocol import ControlLaw, apply_gain
+from robjax._pytree import pytree_dataclass
 
 
 def _errors(measurement, reference):
@@ -45,7 +44,7 @@ def _pd(gains, e, ed):
 # ----------------------------------------------------------------------------- PD + gravity
 
 
-@partial(_law, data=("model",), meta=())
+@pytree_dataclass
 class PDGravity(ControlLaw):
     """PD + gravity compensation,  u = ĝ(q) + K_P e + K_D ė.
 
@@ -57,6 +56,8 @@ class PDGravity(ControlLaw):
 
     Gains: :class:`robjax.control.PDGains`.
     """
+
+    gains_type = PDGains
 
     model: Any
 
@@ -72,7 +73,7 @@ PartialFeedbackLinearization = PDGravity
 # ----------------------------------------------------------------------------- PD + feedforward
 
 
-@partial(_law, data=("model",), meta=())
+@pytree_dataclass
 class PDFeedforward(ControlLaw):
     """PD + full-dynamics feedforward (taghirad ch. 6, "PD + FF Controller"):
 
@@ -85,6 +86,8 @@ class PDFeedforward(ControlLaw):
     Gains: :class:`robjax.control.PDGains`.
     """
 
+    gains_type = PDGains
+
     model: Any
 
     def step(self, gains, state, measurement, reference):
@@ -96,7 +99,7 @@ class PDFeedforward(ControlLaw):
 # ----------------------------------------------------------------------------- computed torque
 
 
-@partial(_law, data=("model",), meta=())
+@pytree_dataclass
 class ComputedTorque(ControlLaw):
     """Computed torque / inverse dynamics control (taghirad "Computed Torque Controller
     (IDC)", melchiorri "Inverse dynamics control", rx60 paper eq. 21):
@@ -109,6 +112,8 @@ class ComputedTorque(ControlLaw):
 
     Gains: :class:`robjax.control.PDGains` (e.g. :func:`robjax.design.computed_torque_gains`).
     """
+
+    gains_type = PDGains
 
     model: Any
 
@@ -125,7 +130,7 @@ class IntegralState(NamedTuple):
     t: Any
 
 
-@partial(_law, data=("model",), meta=())
+@pytree_dataclass
 class IntegralComputedTorque(ControlLaw):
     """Computed torque with integral action,
 
@@ -142,6 +147,8 @@ class IntegralComputedTorque(ControlLaw):
 
     Gains: :class:`robjax.control.PIDGains` (``kp, ki, kd``; ``kb`` unused).
     """
+
+    gains_type = PIDGains
 
     model: Any
 
@@ -177,7 +184,7 @@ class AccelerationState(NamedTuple):
     t: Any
 
 
-@partial(_law, data=("model",), meta=())
+@pytree_dataclass
 class AccelerationFeedbackComputedTorque(ControlLaw):
     """Computed torque with position, velocity and acceleration feedback (rx60 paper eq. 22):
 
@@ -202,6 +209,8 @@ class AccelerationFeedbackComputedTorque(ControlLaw):
     Gains: :class:`AccelerationFeedbackGains` ``(kp, kd, ka)``.
     """
 
+    gains_type = AccelerationFeedbackGains
+
     model: Any
 
     def init(self, gains, measurement):
@@ -225,7 +234,7 @@ class AccelerationFeedbackComputedTorque(ControlLaw):
 # ----------------------------------------------------------------------------- rx60 eq. 16
 
 
-@partial(_law, data=("model", "q_eq"), meta=())
+@pytree_dataclass
 class EquilibriumStateFeedback(ControlLaw):
     """Linear state feedback about an equilibrium (rx60 paper "Linear control law
     synthesis", eq. 16):
@@ -239,6 +248,8 @@ class EquilibriumStateFeedback(ControlLaw):
 
     Gains: :class:`robjax.control.EquilibriumGains` ``(k1, k2)``.
     """
+
+    gains_type = EquilibriumGains
 
     model: Any
     q_eq: Any

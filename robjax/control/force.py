@@ -19,13 +19,13 @@ Wrenches are world-frame ``[f; m]`` at the tool origin (:mod:`robjax.environment
 """
 from __future__ import annotations
 
-from functools import partial
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
 from robjax import dynamics as dyn
-from robjax.control.protocol import ControlLaw, _law, apply_gain
+from robjax.control.protocol import ControlLaw, apply_gain
+from robjax._pytree import pytree_dataclass, static_field
 
 __all__ = ["ForceGains", "ForceControl", "predicted_force_error"]
 
@@ -39,16 +39,18 @@ class ForceGains(NamedTuple):
     kd: Any = 0.0
 
 
-@partial(_law, data=("model", "wrench"), meta=("frame",))
+@pytree_dataclass
 class ForceControl(ControlLaw):
     """tau = g^(q) + J^T (F_d + K_F int (F_d - F) dt) + K_P (q_d - q) + K_D (qd_d - qd)
     (module docstring).  ``wrench`` is F_d (6,) or a pytree callable ``t -> F_d``; g^ and J
     come from ``model``.  Without a measured force (``measurement.force is None``) the
     integral stays at zero.  State: (int (F_d - F) dt, t_prev)."""
 
+    gains_type = ForceGains
+
     model: Any
     wrench: Any
-    frame: int = -1
+    frame: int = static_field(default=-1)
 
     def desired(self, t):
         return self.wrench(t) if callable(self.wrench) else jnp.asarray(self.wrench)

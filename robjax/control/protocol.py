@@ -12,14 +12,13 @@ be differentiated.  Laws compose: :class:`Sum` adds torques (feedback + feedforw
 """
 from __future__ import annotations
 
-import dataclasses
-from functools import partial
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from robjax.control.gains import PDGains
+from robjax._pytree import pytree_dataclass, static_field
 
 
 class Measurement(NamedTuple):
@@ -46,8 +45,60 @@ def apply_gain(K, x):
     return K @ x if K.ndim == 2 else K * x
 
 
+# fields of joint-space gains: each a scalar, a per-joint (n,) vector or an (n, n) matrix
+JOINT_GAIN_FIELDS = frozenset({"kp", "ki", "kd", "kb", "ka", "k1", "k2", "lam"})
+
+
+def _leaf_name(path) -> str:
+    return "gains" + jax.tree_util.keystr(path)
+
+
+def check_gains(law, gains, n: int) -> None:
+    """Validate ``gains`` for ``law`` on an ``n``-joint plant, naming the offending leaf.
+
+    * the type is the law's ``gains_type`` where the law declares one (a ``PIDGains`` given
+      to a PD law would silently drop ``ki``);
+    * every leaf is numeric, and finite when concrete (outside ``jit``);
+    * joint gains (fields ``kp, ki, kd, kb, ka, k1, k2, lam``) are scalars, (n,) vectors or
+      (n, n) matrices.
+
+    Shape and type checks are static (they run under ``jit``/``vmap``, where the vmapped
+    axis is already stripped); value checks run only eagerly.  Composite laws
+    (:class:`Sum`, :class:`Saturate`) check their parts.
+    """
+    law.check_gains(gains, n)
+
+
 class ControlLaw:
-    """Mixin: a control law with no state by default, and an empty log."""
+    """Mixin: a control law with no state by default, and an empty log.
+
+    A law may set the class attribute ``gains_type`` (the NamedTuple of its gains) so that
+    :func:`check_gains` refuses gains of another type."""
+
+    gains_type = None
+
+    def check_gains(self, gains, n: int) -> None:
+        """Default gains validation (see :func:`check_gains`)."""
+        name = type(self).__name__
+        want = self.gains_type
+        if want is not None and not isinstance(gains, want):
+            raise ValueError(f"gains for {name} must be {want.__name__}{want._fields}, "
+                             f"got {type(gains).__name__}: {gains!r}")
+        leaves = jax.tree_util.tree_leaves_with_path(gains)
+        for path, leaf in leaves:
+            where = _leaf_name(path)
+            try:
+                arr = jnp.asarray(leaf)
+            except TypeError:
+                raise ValueError(f"{where} must be numeric, got {leaf!r}") from None
+            if not (jnp.issubdtype(arr.dtype, jnp.number) or jnp.issubdtype(arr.dtype, jnp.bool_)):
+                raise ValueError(f"{where} must be numeric, got dtype {arr.dtype}")
+            field = getattr(path[-1], "name", None) if path else None
+            if field in JOINT_GAIN_FIELDS and arr.shape not in ((), (n,), (n, n)):
+                raise ValueError(f"{where} must be a scalar, ({n},) or ({n}, {n}) for a {n}-joint "
+                                 f"plant, got shape {tuple(arr.shape)}")
+            if not isinstance(leaf, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(arr))):
+                raise ValueError(f"{where} must be finite, got {arr}")
 
     def init(self, gains, measurement: Measurement):
         return ()
@@ -60,23 +111,17 @@ class ControlLaw:
         return ()
 
 
-def _law(cls=None, *, data=(), meta=()):
-    """Register a frozen dataclass control law as a pytree (fields listed as data or meta)."""
-
-    def wrap(c):
-        c = dataclasses.dataclass(frozen=True)(c)
-        return jax.tree_util.register_dataclass(c, data_fields=list(data), meta_fields=list(meta))
-
-    return wrap if cls is None else wrap(cls)
+control_law = pytree_dataclass
+"""Decorator for a user-defined law: a frozen dataclass pytree, options marked with
+:func:`robjax._pytree.static_field` (re-exported as ``robjax.control.static_field``)."""
 
 
-control_law = _law
-
-
-@partial(_law, data=(), meta=())
+@pytree_dataclass
 class PD(ControlLaw):
     """Independent-joint PD (Taghirad 6.4, Lee lecture 10): tau = K_P e + K_D e',
-    e = q_d - q, e' = qd_d - qd."""
+    e = q_d - q, e' = qd_d - qd.  Gains: :class:`PDGains`."""
+
+    gains_type = PDGains
 
     def step(self, gains: PDGains, state, measurement, reference):
         e = reference.q - measurement.q
@@ -84,11 +129,21 @@ class PD(ControlLaw):
         return apply_gain(gains.kp, e) + apply_gain(gains.kd, ed), state
 
 
-@partial(_law, data=("laws",), meta=())
+@pytree_dataclass
 class Sum(ControlLaw):
     """tau = sum_k tau_k of several laws; gains and state are tuples, one entry per law."""
 
     laws: tuple
+
+    def check_gains(self, gains, n):
+        if not isinstance(gains, (tuple, list)) or len(gains) != len(self.laws):
+            raise ValueError(f"gains for Sum must be a tuple with one entry per law ({len(self.laws)}), "
+                             f"got {type(gains).__name__}")
+        for k, (law, g) in enumerate(zip(self.laws, gains)):
+            try:
+                law.check_gains(g, n)
+            except ValueError as err:
+                raise ValueError(f"Sum.laws[{k}]: {err}") from None
 
     def init(self, gains, measurement):
         return tuple(law.init(g, measurement) for law, g in zip(self.laws, gains))
@@ -110,14 +165,17 @@ def with_feedforward(feedback, feedforward):
     return Sum((feedback, feedforward))
 
 
-@partial(_law, data=("law", "limit"), meta=("smooth",))
+@pytree_dataclass
 class Saturate(ControlLaw):
     """tau = clip(tau_law, -limit, limit); with ``smooth=True`` limit * tanh(tau / limit),
     a differentiable surrogate for tuning.  Gains and state are the inner law's."""
 
     law: Any
     limit: Any
-    smooth: bool = False
+    smooth: bool = static_field(default=False)
+
+    def check_gains(self, gains, n):
+        self.law.check_gains(gains, n)
 
     def init(self, gains, measurement):
         return self.law.init(gains, measurement)

@@ -19,14 +19,14 @@ no C_a the loop 100/(s + 200) halves a constant reference (error y_d/2).
 """
 from __future__ import annotations
 
-from functools import partial
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import expm
 
-from robjax.control.protocol import ControlLaw, _law
+from robjax.control.protocol import ControlLaw
+from robjax._pytree import pytree_dataclass
 
 
 class ReferenceCompensationGains(NamedTuple):
@@ -37,11 +37,13 @@ class ReferenceCompensationGains(NamedTuple):
     kaa: Any = 0.0
 
 
-@partial(_law, data=(), meta=())
+@pytree_dataclass
 class ReferenceCompensation(ControlLaw):
     """Feed-forward u_a = k_a,p y_d + k_a,v ẏ_d + k_a,a ÿ_d = C_a(s) Y_d realised from the known
     reference derivatives, no differentiation (Melchiorri slide 52's k_a,p, k_a,v).  Stateless;
     add it to a feedback law with :class:`~robjax.control.protocol.Sum`."""
+
+    gains_type = ReferenceCompensationGains
 
     def step(self, gains: ReferenceCompensationGains, state, measurement, reference):
         u = gains.kap * reference.q
@@ -98,7 +100,7 @@ def transfer_function_discrete(num, den, dt):
     return E[:n, :n], E[:n, n], C, b0
 
 
-@partial(_law, data=("dt",), meta=())
+@pytree_dataclass
 class TransferFunctionController(ControlLaw):
     """Digital LTI feedback u = R(s) (y_d - y) (the R(s) of Melchiorri slide 46 with C_f = 1),
     on each joint independently, ZOH-discretised exactly with control period ``dt``:
@@ -107,6 +109,8 @@ class TransferFunctionController(ControlLaw):
 
     Gains :class:`TransferFunctionGains` (num, den) - their coefficients are differentiable;
     the *lengths* are static.  State x of shape q.shape + (deg den,)."""
+
+    gains_type = TransferFunctionGains
 
     dt: Any
 

@@ -22,14 +22,14 @@ The division by ‖v‖ is made safe for gradients: the norm is computed from a 
 """
 from __future__ import annotations
 
-from functools import partial
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
 from robjax import dynamics as dyn
-from robjax.control.protocol import ControlLaw, _law
+from robjax.control.protocol import ControlLaw
 from robjax.linalg import lyap
+from robjax._pytree import pytree_dataclass
 
 
 def _as_matrix(K, n, dtype):
@@ -111,13 +111,15 @@ def _robust_parts(model, gains, measurement, reference):
     return a_r, da, v, eps
 
 
-@partial(_law, data=("model",), meta=())
+@pytree_dataclass
 class RobustInverseDynamics(ControlLaw):
     """Taghirad ch. 6 robust IDC: τ = M̂(q)(q''_d − K_d q̃' − K_p q̃ + δa) + n̂(q, q'),
     δa = −ρ v/max(‖v‖, ε_b), v = BᵀPε, AᵀP + PA = −Q (see module docstring).
 
     ``model`` is the nominal plant (M̂, n̂), any :mod:`robjax.plants` pytree; gains are
     :class:`RobustGains`.  ``log`` records δa, v and ε (:class:`RobustLog`)."""
+
+    gains_type = RobustGains
 
     model: Any
 

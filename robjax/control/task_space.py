@@ -29,15 +29,16 @@ motion is not controlled by these laws (add joint damping if it drifts).
 """
 from __future__ import annotations
 
-from functools import partial
+import dataclasses
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from robjax import dynamics as dyn
-from robjax import lie
-from robjax.control.protocol import ControlLaw, _law, apply_gain
+from robjax import integrators, lie
+from robjax.control.protocol import ControlLaw, apply_gain
+from robjax._pytree import pytree_dataclass, static_field
 
 __all__ = [
     "TaskGains", "TaskVelocityGains", "TaskVelocity", "TaskComputedTorque", "OperationalSpace",
@@ -47,7 +48,7 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------- references
-@partial(_law, data=("path",), meta=())
+@pytree_dataclass
 class PoseReference:
     """(X_d, V_d, Vdot_d) from a pose path ``path(t) -> 4 x 4``: V_d = vee(X_d^-1 Xdot_d)
     (body twist) and its time derivative, both by forward-mode differentiation in t."""
@@ -65,7 +66,7 @@ class PoseReference:
         return self.path(t), V, Vdot
 
 
-@partial(_law, data=("position", "R0", "rotvec"), meta=())
+@pytree_dataclass
 class PosePath:
     """X(t) = [R0 exp(rotvec(t)^), position(t)]; ``position`` and ``rotvec`` are
     :mod:`robjax.trajectory`-style callables over 3-vectors (only their first output is
@@ -89,7 +90,7 @@ def pose_reference(position, R0=None, rotvec=None) -> PoseReference:
     return PoseReference(PosePath(position, R0, rotvec))
 
 
-@partial(_law, data=("pose",), meta=())
+@pytree_dataclass
 class _ConstantPose:
     pose: Any
 
@@ -168,9 +169,18 @@ def _init_integral(law, q, t):
 
 
 # --------------------------------------------------------------------------- velocity input
+@dataclasses.dataclass(frozen=True)
 class _TaskSpaceLaw(ControlLaw):
-    """Shared by the task-space laws: the integral state (int e, t_prev) and the logged task
-    error e_x."""
+    """Shared by the task-space laws: the fields (estimated ``model``, task ``reference``,
+    damped-pseudoinverse ``damping``, ``task`` ("position" or "pose"), task ``rows``,
+    end-effector ``frame``), the integral state (int e, t_prev) and the logged task error e_x."""
+
+    model: Any
+    reference: Any
+    damping: Any = 0.0
+    task: str = static_field(default="position")
+    rows: tuple = static_field(default=(0, 1, 2))
+    frame: int = static_field(default=-1)
 
     def init(self, gains, measurement):
         return _init_integral(self, measurement.q, measurement.t)
@@ -190,7 +200,7 @@ class TaskVelocityGains(NamedTuple):
     kd: Any = 0.0
 
 
-@partial(_law, data=("model", "reference", "damping"), meta=("task", "rows", "frame"))
+@pytree_dataclass
 class TaskVelocity(_TaskSpaceLaw):
     """Task-space motion control with velocity input (lecture 10):
 
@@ -207,12 +217,9 @@ class TaskVelocity(_TaskSpaceLaw):
     qd = qd_c of :func:`kinematic_rollout`).  State: (int e, t_prev, q_c, qd_c_prev).
     """
 
-    model: Any
-    reference: Any
-    damping: Any = 0.0
-    task: str = "pose"
-    rows: tuple = (0, 1, 2)
-    frame: int = -1
+    gains_type = TaskVelocityGains
+
+    task: str = static_field(default="pose")
 
     def init(self, gains, measurement):
         integral, t0 = _init_integral(self, measurement.q, measurement.t)
@@ -238,25 +245,19 @@ class TaskVelocity(_TaskSpaceLaw):
 
 
 def kinematic_rollout(law: TaskVelocity, gains, q0, *, dt: float, steps: int):
-    """Kinematic loop qd = qd_c(q, t) (a perfect joint-velocity servo), RK4 with step dt;
-    the task integral is advanced by Euler.  Returns (t, q, e): (steps + 1,) samples of
+    """Kinematic loop qd = qd_c(q, t) (a perfect joint-velocity servo), RK4 with step dt
+    (:func:`robjax.integrators.ode_step`); the task integral is advanced by Euler.  Returns (t, q, e): (steps + 1,) samples of
     time, joints and task error (X_e or x_d - x)."""
     q0 = jnp.asarray(q0, dtype=jnp.result_type(float))
     zero = jnp.zeros_like(q0)
     integral0, _ = _init_integral(law, q0, 0.0)
 
-    def f(q, t, integral):
-        return law.velocity_command(gains, integral, q, zero, t)[0]
-
     def body(carry, k):
         q, integral = carry
         t = k * dt
         e = task_error(law.model, law.reference, law.task, law.rows, q, zero, t, law.frame).e
-        k1 = f(q, t, integral)
-        k2 = f(q + dt / 2 * k1, t + dt / 2, integral)
-        k3 = f(q + dt / 2 * k2, t + dt / 2, integral)
-        k4 = f(q + dt * k3, t + dt, integral)
-        q_new = q + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        q_new = integrators.ode_step(
+            lambda s, x: law.velocity_command(gains, integral, x, zero, s)[0], t, q, dt, "rk4")
         return (q_new, integral + dt * e), (t, q, e)
 
     (qf, integral), (t, q, e) = jax.lax.scan(body, (q0, integral0), jnp.arange(steps))
@@ -283,7 +284,7 @@ def _task_acceleration(law, gains, state, measurement):
     return a_x, s, (integral, t)
 
 
-@partial(_law, data=("model", "reference", "damping"), meta=("task", "rows", "frame"))
+@pytree_dataclass
 class TaskComputedTorque(_TaskSpaceLaw):
     """Computed torque in task space (Taghirad ch. 6; lecture 10):
 
@@ -296,12 +297,7 @@ class TaskComputedTorque(_TaskSpaceLaw):
     e_x' = V_e, xdd_d = d/dt (Ad_{X^-1 X_d} V_d) (see :func:`task_error`).
     State: (int e, t_prev)."""
 
-    model: Any
-    reference: Any
-    damping: Any = 0.0
-    task: str = "position"
-    rows: tuple = (0, 1, 2)
-    frame: int = -1
+    gains_type = TaskGains
 
     def step(self, gains, state, measurement, reference):
         q, qd = measurement.q, measurement.qd
@@ -311,7 +307,7 @@ class TaskComputedTorque(_TaskSpaceLaw):
         return tau, state
 
 
-@partial(_law, data=("model", "reference", "damping"), meta=("task", "rows", "frame"))
+@pytree_dataclass
 class OperationalSpace(_TaskSpaceLaw):
     """Task-space torque control with the task-space dynamics (lecture 10,
     F = Lambda(theta) Vdot + eta(theta, V), tau = J^T F):
@@ -324,12 +320,7 @@ class OperationalSpace(_TaskSpaceLaw):
     realises J q'' + Jdot q' = a_x with the dynamically consistent (M^-1-weighted) inverse.
     State: (int e, t_prev)."""
 
-    model: Any
-    reference: Any
-    damping: Any = 0.0
-    task: str = "position"
-    rows: tuple = (0, 1, 2)
-    frame: int = -1
+    gains_type = TaskGains
 
     def dynamics(self, q, qd, J, Jdot_qd):
         """(Lambda, eta) of the model in task coordinates."""

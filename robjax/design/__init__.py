@@ -10,8 +10,10 @@
 * :mod:`~robjax.design._linearize` — open-loop (A, B) about an equilibrium (rx60 eqs. 8-12),
   controllability, closed-loop matrices and poles by ``jax.jacfwd`` (batched over plants).
 * :mod:`~robjax.design.siso` — root loci, step and impulse responses of SISO loops.
-* :mod:`~robjax.design._verify` — ``verify``: poles, margins, Routh, stable fraction and
-  rollout metrics side by side, the form every tuned result is published in.
+* :mod:`~robjax.design._verify` — ``verify``: poles (about the closed-loop equilibrium found
+  by Newton, ``closed_loop_equilibrium``), margins, Routh, stable fraction and rollout
+  metrics (CVaR from :func:`robjax.metrics.cvar`) side by side, the form every tuned result
+  is published in.
 * :mod:`~robjax.design.state_feedback` — ``place`` (KNV robust pole placement), ``lqr`` /
   ``care`` (differentiable Riccati), ``lyap`` and the rx60 paper's ``equilibrium_gains``.
 
@@ -70,13 +72,14 @@ from robjax.design.state_feedback import (
     place,
 )
 
-from robjax.design._verify import Verification, cvar, format_report, verify
+from robjax.design._verify import Verification, closed_loop_equilibrium, format_report, verify
 
 __all__ = [
     "Linearization", "PoleSummary", "batched_closed_loop_poles", "closed_loop_matrix",
     "closed_loop_poles", "controllability_matrix", "controllability_rank", "linearize",
     "match_poles", "pole_summary", "sampled_closed_loop", "impulse_response", "root_locus",
-    "roots", "step_response", "Verification", "cvar", "format_report", "verify",
+    "roots", "step_response", "Verification", "closed_loop_equilibrium", "format_report",
+    "verify",
     "ClosedLoopTF",
     "DCMotorJoint",
     "EquilibriumGains",

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 from robjax import dynamics as dyn
+from robjax import integrators
 from robjax.control.protocol import Measurement, Reference
 
 
@@ -90,10 +91,8 @@ def closed_loop_matrix(plant, law, gains, q_eq, reference=None, law_state=None):
 
 def sampled_closed_loop(plant, law, gains, q_eq, *, dt, control_every=1, reference=None, law_state=None):
     """Jacobian Phi of the sampled-data closed loop over one control period T = dt * control_every
-    (law state included, RK4 inner steps), and the equivalent continuous poles log(eig Phi) / T.
+    (law state included, RK4 inner steps of :func:`robjax.integrators.step`), and the equivalent continuous poles log(eig Phi) / T.
     Returns (Phi, poles)."""
-    from robjax.simulate import _integrate
-
     q_eq = jnp.asarray(q_eq)
     n = q_eq.shape[0]
     ref = _at_rest_reference(q_eq, reference)
@@ -105,7 +104,7 @@ def sampled_closed_loop(plant, law, gains, q_eq, *, dt, control_every=1, referen
         q, qd, s = z[:n], z[n:2 * n], unravel(z[2 * n:])
         tau, s = law.step(gains, s, Measurement(t=0.0, q=q, qd=qd), ref)
         for _ in range(control_every):
-            q, qd = _integrate(plant, None, q, qd, lambda v: tau, dt, "rk4")
+            q, qd = integrators.step(lambda q, qd: dyn.forward_dynamics(plant, q, qd, tau), q, qd, dt, "rk4")
         return jnp.concatenate([q, qd, ravel_pytree(s)[0]])
 
     z0 = jnp.concatenate([q_eq, jnp.zeros_like(q_eq), s_flat])

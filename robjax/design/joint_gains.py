@@ -23,7 +23,6 @@ respect to all of its arguments.  Value checks (finite, positive) run only eager
 """
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 

@@ -29,7 +29,7 @@ from robjax._checks import as_float_array, is_concrete, require_finite
 from robjax._checks import square_matrix as _square
 from robjax._checks import n_by_n_matrix as _n_by_n
 from robjax.control.gains import EquilibriumGains
-from robjax.linalg import lyap, solve_lyapunov
+from robjax.linalg import lyap, solve_lyapunov  # noqa: F401  (lyap is part of design's API)
 from robjax import dynamics as dyn
 from robjax.design.joint_gains import lambda_from_poles
 

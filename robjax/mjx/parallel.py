@@ -32,35 +32,23 @@ Joint order (qpos = qvel, nq = nv = 12): px py pz, then per limb s_i r_i e_i.  T
 state is q = platform position = (s1, s2, s3); :func:`closed_chain_qpos` maps q to a
 consistent qpos (2R inverse kinematics, the plant's elbow branch).
 
-Findings (float64, default plant, zero actuation, gravity only, start from rest at
-q0 = (0.02, -0.015, 0.01); numbers from the tests in tests/test_mjx_parallel.py):
-
-1. C MuJoCo (mj_step, dt = 1e-4, 2000 steps = 0.2 s; the platform falls ~0.19 m) vs RK4
-   of ``robjax.dynamics.forward_dynamics`` on the analytic plant (h = 1e-3): max slider (and
-   platform) error 9.0e-5 m with MuJoCo's Euler (its O(dt) error: 1.8e-4 at dt = 2e-4,
-   4.5e-5 at 5e-5) and 2.6e-8 m with ``integrator="RK4"`` - so the closed chain with the
-   point-mass distal links reproduces the analytic model; the residual is the
-   soft-constraint compliance and the 1e-8 placeholder inertias.  Constraint violation
-   (max |efc_pos| of the connect rows): 3.5e-7 m (Euler), 2.6e-9 m (RK4).  Tests assert
-   1.5e-4 / 1e-6 m and 1e-6 / 1e-8 m.
-2. MJX (``mjx.put_model(..., impl="jax")``): equality ``connect`` is supported; 200
-   ``mjx.step`` (Euler, Newton solver) agree with C MuJoCo's qpos to 2.4e-8 m (asserted
-   1e-7; not 1e-12: C MuJoCo is converged - ``tolerance = 0`` changes it by 1e-16 - so the
-   difference is MJX's own arithmetic of the constraint, not solver tolerance; not
-   diagnosed further).  ``opt.iterations = 1`` gives the identical trajectory: with only
-   equality constraints the solver's cost is quadratic and one Newton step converges.
-3. Gradients of a short MJX rollout (5 steps, loss = final platform z, w.r.t. the three
-   constant actuator forces ``ctrl``): ``jax.grad`` with ``opt.iterations = 1`` and
-   ``jax.jacfwd`` with the default iterations (100) are finite, equal each other and match
-   central finite differences to ~1e-8 relative (asserted 1e-5).  ``jax.grad`` with the
-   default iterations raises (the solver's ``while_loop`` is not reverse-differentiable).
-   Cost on 2 CPU cores: the gradient tests are compile-bound, ~20-30 s each.
+What tests/test_mjx_parallel.py checks (its tolerances and measured values live there, not
+here, so that nothing in this docstring goes stale): under gravity with zero actuation, C
+MuJoCo rollouts (Euler and RK4) of the closed chain reproduce RK4 of
+``robjax.dynamics.forward_dynamics`` on the analytic plant, with a small closure-constraint
+violation (the residual is the soft-constraint compliance and the placeholder inertias);
+MJX (``impl="jax"``) supports equality ``connect`` and agrees with C MuJoCo; with only
+equality constraints one solver iteration (``opt.iterations = 1``) gives the same
+trajectory, and reverse-mode ``jax.grad`` needs it (the default solver's ``while_loop`` is
+not reverse-differentiable; ``jax.jacfwd`` works with the default iterations); both match
+central finite differences.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from robjax.plants._cartesian_parallel import _U, _V, chapter_coefficients
+from robjax.plants import LIMB_PLANE_U, LIMB_PLANE_V
+from robjax.plants._cartesian_parallel import chapter_coefficients
 
 _PHYSICAL_DEFAULTS = dict(platform_mass=1.5, slider_mass=0.8, link_mass=0.4, distal_mass=0.3,
                           link_com=None, link_inertia=None, g=9.81)
@@ -152,7 +140,7 @@ def cartesian_parallel_mjcf(plant, *, timestep: float = 1e-4, integrator: str = 
     L.append('    </body>')
     eq = []
     for i in range(3):
-        eu, ev, ei = eye[_U[i]], eye[_V[i]], eye[i]
+        eu, ev, ei = eye[LIMB_PLANE_U[i]], eye[LIMB_PLANE_V[i]], eye[i]
         R1 = -off[i, 0] * eu - off[i, 1] * ev
         d = np.cos(th0[i]) * eu + np.sin(th0[i]) * ev  # proximal link direction at q = 0
         elbow = L1 * d

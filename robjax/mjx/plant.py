@@ -29,15 +29,14 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from functools import partial
 
-import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import mjx
 
 from robjax.plants.base import Plant
+from robjax._pytree import pytree_dataclass, static_field
 
 _INERTIA_PREFIX = "robjax_inertia_"
 _MASS_PREFIX = "robjax_mass_"
@@ -89,9 +88,7 @@ def load_mjcf(path_or_xml) -> mujoco.MjModel:
     return apply_overrides(model)
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=["model"],
-         meta_fields=["nv", "tool_site", "name"])
-@dataclasses.dataclass(frozen=True)
+@pytree_dataclass
 class MjxPlant(Plant):
     """A robjax plant backed by an ``mjx.Model`` (see the module docstring).
 
@@ -100,9 +97,9 @@ class MjxPlant(Plant):
     """
 
     model: mjx.Model
-    nv: int
-    tool_site: int = -1
-    name: str = "mjx"
+    nv: int = static_field()
+    tool_site: int = static_field(default=-1)
+    name: str = static_field(default="mjx")
 
     @property
     def dof(self) -> int:

@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from mujoco import mjx
 
-from robjax import dynamics as dyn
 from robjax.control.protocol import Measurement
 from robjax.mjx.plant import MjxPlant, with_options
-from robjax.simulate import Trajectory, apply_law, check_horizon, scan_periods, to_trajectory
+from robjax.simulate import (DEFAULT_STATE_BOUND, Trajectory, apply_law, check_horizon, check_rollout,
+                             guarded_step, jit_rollout, scan_periods, to_trajectory, warn_if_diverged)
 
 
 def simulate_mjx(
@@ -40,44 +41,50 @@ def simulate_mjx(
     record_every: int = 1,
     checkpoint_every: int | None = None,
     law_state=None,
+    state_bound=DEFAULT_STATE_BOUND,
 ) -> Trajectory:
-    """Roll out ``law`` on the MJX ``plant``; arguments as :func:`robjax.simulate.simulate`
-    (measurement noise, torque disturbances and DC-motor actuators are not modelled here)."""
+    """Roll out ``law`` on the MJX ``plant``; arguments, entry checks and divergence handling
+    (``state_bound``, ``Trajectory.diverged``) as :func:`robjax.simulate.simulate`
+    (measurement noise, torque disturbances, DC-motor actuators and contact environments are
+    not modelled here)."""
     if not isinstance(plant, MjxPlant):
         raise TypeError(f"simulate_mjx needs an MjxPlant, got {type(plant).__name__}")
     steps = check_horizon(dt, steps, duration, control_every, record_every, checkpoint_every)
     plant = with_options(plant, timestep=dt, integrator=integrator)
     m = plant.model
-    q0, qd0 = x0
-    q0 = dyn._v(plant, "x0[0] (q0)", q0)
-    qd0 = dyn._v(plant, "x0[1] (qd0)", qd0)
+    q0, qd0 = check_rollout(plant, law, gains, reference, x0, state_bound)
     dtype = q0.dtype
     limit = None if torque_limit is None else jnp.asarray(torque_limit, dtype)
+    if torque_limit is not None and not isinstance(torque_limit, jax.core.Tracer) \
+            and np.any(np.asarray(torque_limit) <= 0):
+        raise ValueError(f"torque_limit must be positive, got {torque_limit}")
+    bound = jnp.asarray(jnp.inf if state_bound is None else state_bound, dtype)
 
     def measure(k, q, qd):
         return Measurement(t=k * (dt * control_every), q=q, qd=qd)
 
     def control_period(carry, k):
-        q, qd, s = carry
+        q, qd, s, bad = carry
         meas = measure(k, q, qd)
         tau, s_new, record = apply_law(law, gains, s, meas, reference, limit, q, qd)
 
         def substep(c, _):
-            d = mjx.step(m, plant.data(c[0], c[1], tau))
-            return (d.qpos, d.qvel), None
+            q, qd, bad = c
+            d = mjx.step(m, plant.data(q, qd, tau))
+            (q, qd), bad = guarded_step(bad, (q, qd), (d.qpos, d.qvel), bound)
+            return (q, qd, bad), None
 
-        (q, qd), _ = jax.lax.scan(substep, (q, qd), None, length=control_every)
-        return (q, qd, s_new), record
+        (q, qd, bad), _ = jax.lax.scan(substep, (q, qd, bad), None, length=control_every)
+        return (q, qd, s_new, bad), record
 
     if law_state is None:
         law_state = law.init(gains, measure(0, q0, qd0))
-    carry = (q0, qd0, law_state)
-    rec = scan_periods(control_period, carry, jnp.arange(steps), steps, checkpoint_every)
-    return to_trajectory(rec, record_every)
+    carry = (q0, qd0, law_state, jnp.asarray(False))
+    final, rec = scan_periods(control_period, carry, jnp.arange(steps), steps, checkpoint_every)
+    traj = to_trajectory(rec, record_every, diverged=final[-1])
+    warn_if_diverged(traj, "simulate_mjx")
+    return traj
 
 
-simulate_mjx_jit = jax.jit(
-    simulate_mjx,
-    static_argnames=("steps", "duration", "dt", "integrator", "control_every", "record_every",
-                     "checkpoint_every"),
-)
+simulate_mjx_jit = jit_rollout(simulate_mjx)
+"""``jax.jit(simulate_mjx, static_argnames=SIMULATE_STATIC_ARGNAMES)``, warning on divergence."""

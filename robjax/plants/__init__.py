@@ -11,7 +11,12 @@ its source.
 * :func:`serial_chain` - any DH chain
 """
 from robjax.plants.base import Plant
-from robjax.plants._cartesian_parallel import CartesianParallel, cartesian_parallel
+from robjax.plants._cartesian_parallel import (
+    LIMB_PLANE_U,
+    LIMB_PLANE_V,
+    CartesianParallel,
+    cartesian_parallel,
+)
 from robjax.plants.chain import SerialChain, serial_chain
 from robjax.plants._planar import planar
 from robjax.plants._puma560 import puma560
@@ -22,4 +27,5 @@ from robjax.plants._single_joint import SingleJoint, single_joint
 __all__ = [
     "Plant", "SerialChain", "serial_chain", "planar", "puma560", "rx60", "ScalarNonlinear",
     "scalar_nonlinear", "SingleJoint", "single_joint", "CartesianParallel", "cartesian_parallel",
+    "LIMB_PLANE_U", "LIMB_PLANE_V",
 ]

@@ -83,23 +83,21 @@ rod (c_1 = L1/2, I_c1 = m_1 L1^2/12), m_2 = 0.3 kg, g = 9.81 m/s^2.
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 
 import jax
 import jax.numpy as jnp
 
 from robjax._checks import as_float_array, require_finite, require_positive
 from robjax.plants.base import Plant
+from robjax._pytree import pytree_dataclass, static_field
 
-# limb i moves in the plane of coordinates (q[_U[i]], q[_V[i]])
-_U = (1, 2, 0)
-_V = (2, 0, 1)
+# Limb i (0-based, slider along e_i) moves in the plane of the coordinates
+# (q[LIMB_PLANE_U[i]], q[LIMB_PLANE_V[i]]) = (q_{i+1}, q_{i+2}) (indices mod 3).
+LIMB_PLANE_U = (1, 2, 0)
+LIMB_PLANE_V = (2, 0, 1)
 
 
-@partial(jax.tree_util.register_dataclass,
-         data_fields=["A", "B", "C", "E", "link_lengths", "offsets", "viscous"],
-         meta_fields=["branch"])
-@dataclasses.dataclass(frozen=True)
+@pytree_dataclass
 class CartesianParallel(Plant):
     """The chapter's coefficients A [kg], B [kg m^2], C [N m], E [N]; geometry
     ``link_lengths`` = (L1, L2) [m], ``offsets`` (3, 2) [m]; ``viscous`` (3,) [N s/m];
@@ -112,7 +110,7 @@ class CartesianParallel(Plant):
     link_lengths: jax.Array
     offsets: jax.Array
     viscous: jax.Array
-    branch: int = 1
+    branch: int = static_field(default=1)
 
     @property
     def dof(self) -> int:
@@ -122,7 +120,7 @@ class CartesianParallel(Plant):
     def limb_vectors(self, q):
         """r_i (3, 2): in-plane vector from each limb's slider revolute to its platform revolute."""
         q = jnp.asarray(q)
-        return jnp.stack([q[jnp.array(_U)], q[jnp.array(_V)]], axis=-1) + self.offsets
+        return jnp.stack([q[jnp.array(LIMB_PLANE_U)], q[jnp.array(LIMB_PLANE_V)]], axis=-1) + self.offsets
 
     def link_angles(self, q):
         """[th_11, th_21, th_31]: proximal-link angles from the 2R inverse kinematics."""
@@ -142,7 +140,7 @@ class CartesianParallel(Plant):
         w = r - e
         cross = e[:, 0] * w[:, 1] - e[:, 1] * w[:, 0]
         eye = jnp.eye(3, dtype=r.dtype)
-        Su, Sv = eye[jnp.array(_U)], eye[jnp.array(_V)]  # row i selects q_{i+1}, q_{i+2}
+        Su, Sv = eye[jnp.array(LIMB_PLANE_U)], eye[jnp.array(LIMB_PLANE_V)]  # row i selects q_{i+1}, q_{i+2}
         return (w[:, 0] / cross)[:, None] * Su + (w[:, 1] / cross)[:, None] * Sv
 
     def gamma_dot(self, q, qd):

@@ -7,11 +7,19 @@ Khatib & Burdick, "The explicit dynamic model and inertial parameters of the PUM
 from Corke & Armstrong-Helouvry, "A search for consensus among model parameters reported for
 the PUMA 560 robot" (ICRA 1994).  Link 1 is massless: its 0.35 kg m^2 about z is the lumped
 inertia of the shoulder about joint 1.  Gravity (0, 0, -9.81) m/s^2.
+
+Armstrong's link-3 inertia (index 2: Ixx, Iyy, Izz = 0.066, 0.086, 0.0125 kg m^2) violates
+the triangle inequality of a rigid body (0.066 + 0.0125 < 0.086).  It is kept, as published
+(the toolbox ships it), and :func:`puma560` lets the chain's ``UserWarning`` naming link 2
+through (once per process); link 1's massless lumped
+inertia (index 0) is exempt and not warned about.
 """
 from __future__ import annotations
 
 import math
+import warnings
 
+from robjax._checks import is_concrete
 from robjax.plants.chain import SerialChain, serial_chain
 
 _PI2 = math.pi / 2
@@ -50,6 +58,9 @@ COULOMB = (
 )
 
 
+_SHOWN: set = set()  # warnings already shown: each once per process
+
+
 def puma560(**overrides) -> SerialChain:
     """Puma 560 with motor armature G^2 Jm, viscous G^2 B and Coulomb |G| Tc friction.
 
@@ -62,4 +73,13 @@ def puma560(**overrides) -> SerialChain:
         gravity=(0.0, 0.0, -9.81), name="puma560",
     )
     params.update(overrides)
-    return serial_chain(**params)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        chain = serial_chain(**params)
+    for w in caught:
+        massless_rotor = ("(link 0, 0-based)" in str(w.message) and is_concrete(chain.mass)
+                          and float(chain.mass[0]) == 0.0)
+        if not massless_rotor and str(w.message) not in _SHOWN:
+            _SHOWN.add(str(w.message))
+            warnings.warn(w.message, stacklevel=2)
+    return chain

@@ -11,17 +11,16 @@ term is C(q, q') q' with C = c q'^2 sqrt(1 - k cos q), and g(q) = d sqrt(1 + q^2
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 
 import jax
 import jax.numpy as jnp
 
 from robjax._checks import as_float_array, require_finite, require_positive
 from robjax.plants.base import Plant
+from robjax._pytree import pytree_dataclass
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=["a0", "a1", "c", "k", "d"], meta_fields=[])
-@dataclasses.dataclass(frozen=True)
+@pytree_dataclass
 class ScalarNonlinear(Plant):
     a0: jax.Array
     a1: jax.Array

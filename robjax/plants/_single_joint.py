@@ -8,17 +8,16 @@ g = 9.81 m/s^2; theta = 0 is horizontal.
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 
 import jax
 import jax.numpy as jnp
 
 from robjax._checks import as_float_array, require_finite, require_positive
 from robjax.plants.base import Plant
+from robjax._pytree import pytree_dataclass
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=["M", "m", "r", "b", "g"], meta_fields=[])
-@dataclasses.dataclass(frozen=True)
+@pytree_dataclass
 class SingleJoint(Plant):
     M: jax.Array
     m: jax.Array

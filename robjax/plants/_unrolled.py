@@ -46,13 +46,14 @@ float64, values and gradients, for every plant).
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from robjax import _scalar as s
 from robjax._checks import is_concrete
 
-_SNAP = 1e-12  # cos(pi/2) = 6e-17 in a constant plant is a structural zero
+_SNAP_ULPS = 8  # cos(pi/2) = 6e-17 (float64), -4e-8 (float32) in a constant plant is a structural zero
 
 
 def _leaf(x):
@@ -124,9 +125,11 @@ def link_data(chain):
                         for k in range(3)) for r in range(3))
         return m, h, I
 
+    snap = _SNAP_ULPS * float(np.finfo(chain.alpha.dtype).eps)
+
     def cs(alpha):
         alpha = s.constant(alpha)
-        return s.constant(s.cos(alpha), _SNAP), s.constant(s.sin(alpha), _SNAP)
+        return s.constant(s.cos(alpha), snap), s.constant(s.sin(alpha), snap)
 
     links = []
     for i in range(n):
@@ -160,7 +163,7 @@ def link_data(chain):
     return links, a0
 
 
-def kinematics(links, q):
+def kinematics(links, q, snap=1e-15):
     """(R_i, p_i) of every joint frame in its parent, for joint values q (list of scalars)."""
     out = []
     for lk, qi in zip(links, q):
@@ -169,7 +172,7 @@ def kinematics(links, q):
             ct, st = s.cos(th), s.sin(th)
         else:
             th, d = lk["theta"], s.add(lk["d"], qi, lk["offset"])
-            ct, st = s.constant(s.cos(th), _SNAP), s.constant(s.sin(th), _SNAP)
+            ct, st = s.constant(s.cos(th), snap), s.constant(s.sin(th), snap)
         R = rotation(lk["ca"], lk["sa"], ct, st)
         p = (lk["a"], s.neg(s.mul(lk["sa"], d)), s.mul(lk["ca"], d))
         out.append((R, p))
@@ -247,13 +250,30 @@ def _split(x, n):
     return [x[i] for i in range(n)]
 
 
-def pack(xs, dtype):
-    """Stack scalars (JAX or Python floats) into an array of ``dtype``."""
-    return jnp.stack([jnp.asarray(x, dtype) for x in xs])
+def pack(xs, dtype, by_column: bool = True):
+    """Scalars (JAX or Python floats) into an array of ``dtype``.
+
+    ``by_column``: write each entry with its own update-slice.  A ``stack`` of n deep
+    elementwise trees becomes one XLA fusion rooted at a concatenate along the minor
+    (joint) axis of the (batch, n) result, which XLA CPU emits element by element with a
+    branch per joint: unvectorised, ~10x slower for the Puma RNEA.  Column updates are
+    vectorised loops over the batch.  ``False`` (a plain stack) suits cheap entries."""
+    xs = [jnp.asarray(x, dtype) for x in xs]
+    if not by_column:
+        return jnp.stack(xs)
+    out = jnp.zeros(len(xs), dtype)
+    for i, x in enumerate(xs):
+        out = out.at[i].set(x)
+    return out
 
 
 def pack_matrix(M, dtype):
-    return jnp.stack([pack(row, dtype) for row in M])
+    n = len(M)
+    out = jnp.zeros((n, n), dtype)
+    for i in range(n):
+        for j in range(n):
+            out = out.at[i, j].set(jnp.asarray(M[i][j], dtype))
+    return out
 
 
 def mass_matrix(chain, q):
@@ -284,10 +304,26 @@ def bias_rigid(chain, q, qd):
     return pack(rnea(links, a0, kin, _split(qd, n), [0.0] * n), _dtype(chain, q, qd))
 
 
+def materialize(tree, like):
+    """On CPU, make XLA keep the traced scalars of ``tree`` in memory instead of re-deriving
+    them inside every consumer.  XLA's CPU fusion duplicates cheap elementwise producers into
+    each consumer (IEEE rules forbid it from pruning x * 0, and an optimisation barrier is
+    dropped before fusion), so the LDL^T solve, whose every entry depends on all of M and n,
+    would recompute the CRBA and RNEA ~3 times over; it never duplicates a division, so
+    dividing by a runtime one (1 + 0 * like) pins each value (one vectorised divide each).
+    Elsewhere (GPU) the tree is returned unchanged: there fusion is cost-modelled and extra
+    materialisation only adds kernels."""
+    if jax.default_backend() != "cpu":
+        return tree
+    leaves, td = jax.tree.flatten(tree)
+    one = 1.0 + 0.0 * like
+    return jax.tree.unflatten(td, [x if type(x) is float else x / one for x in leaves])
+
+
 def mass_matrix_and_bias(chain, q, qd):
     """(M, n_rigid) as scalar lists from one shared kinematics pass (trig and rotations
     computed once): the inputs of a forward-dynamics solve."""
     n = chain.dof
     links, a0 = link_data(chain)
     kin = kinematics(links, _split(q, n))
-    return crba(links, kin), rnea(links, a0, kin, _split(qd, n), [0.0] * n)
+    return materialize((crba(links, kin), rnea(links, a0, kin, _split(qd, n), [0.0] * n)), q[0])

@@ -1,0 +1,79 @@
+"""Fixed-step integrators, chosen by name (as MJX's ``IntegratorType`` selects ``euler`` or
+``rungekutta4`` in ``mjx/_src/forward.py``).  Everything in robjax that steps a system in
+time calls these: :func:`robjax.simulate.simulate` (the plant, contact included),
+:func:`robjax.control.task_space.kinematic_rollout` and
+:func:`robjax.design.sampled_closed_loop`.
+
+Mechanical system q'' = a(q, q') (:func:`step`), step h:
+
+* ``"euler"``, semi-implicit (symplectic) Euler, first order:
+
+      q'_{k+1} = q'_k + h a(q_k, q'_k),      q_{k+1} = q_k + h q'_{k+1};
+
+* ``"rk4"``, the classical fourth-order Runge-Kutta method on x = (q, q'),
+  f(t, x) = (q', a(q, q')) (:func:`rk4`).
+
+First-order system x' = f(t, x) with x any pytree (:func:`ode_step`): ``"euler"`` is
+explicit Euler x_{k+1} = x_k + h f(t_k, x_k), and ``"rk4"``
+
+    k1 = f(t, x),  k2 = f(t + h/2, x + h/2 k1),  k3 = f(t + h/2, x + h/2 k2),
+    k4 = f(t + h, x + h k3),  x_{k+1} = x + h/6 (k1 + 2 k2 + 2 k3 + k4)
+
+(Hairer, Norsett & Wanner, *Solving Ordinary Differential Equations I*, II.1).
+The integrator name is static (a Python string): it selects code, not values.
+"""
+from __future__ import annotations
+
+import jax
+
+INTEGRATORS = ("euler", "rk4")
+
+__all__ = ["INTEGRATORS", "check_integrator", "euler", "rk4", "semi_implicit_euler", "step",
+           "ode_step"]
+
+
+def check_integrator(integrator) -> str:
+    """``integrator`` if it is one of :data:`INTEGRATORS`, else ValueError naming it."""
+    if not isinstance(integrator, str) or integrator not in INTEGRATORS:
+        raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    return integrator
+
+
+def _axpy(x, k, s):
+    """x + s k, leaf by leaf."""
+    return jax.tree.map(lambda a, b: a + s * b, x, k)
+
+
+def euler(f, t, x, h):
+    """Explicit Euler x + h f(t, x) (x a pytree)."""
+    return _axpy(x, f(t, x), h)
+
+
+def rk4(f, t, x, h):
+    """Classical RK4 step of x' = f(t, x) (x a pytree; module docstring)."""
+    k1 = f(t, x)
+    k2 = f(t + h / 2, _axpy(x, k1, h / 2))
+    k3 = f(t + h / 2, _axpy(x, k2, h / 2))
+    k4 = f(t + h, _axpy(x, k3, h))
+    return jax.tree.map(lambda x, a, b, c, d: x + h / 6 * (a + 2 * b + 2 * c + d), x, k1, k2, k3, k4)
+
+
+def ode_step(f, t, x, h, integrator: str = "rk4"):
+    """One step of x' = f(t, x): ``"euler"`` (explicit) or ``"rk4"``."""
+    if check_integrator(integrator) == "euler":
+        return euler(f, t, x, h)
+    return rk4(f, t, x, h)
+
+
+def semi_implicit_euler(accel, q, qd, h):
+    """qd' = qd + h a(q, qd), q' = q + h qd' (module docstring)."""
+    qd_new = qd + h * accel(q, qd)
+    return q + h * qd_new, qd_new
+
+
+def step(accel, q, qd, h, integrator: str = "rk4"):
+    """One step of the mechanical system q'' = accel(q, qd): ``"euler"`` (semi-implicit) or
+    ``"rk4"``.  Returns (q, qd) after h."""
+    if check_integrator(integrator) == "euler":
+        return semi_implicit_euler(accel, q, qd, h)
+    return rk4(lambda t, x: (x[1], accel(x[0], x[1])), 0.0, (q, qd), h)

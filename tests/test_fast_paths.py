@@ -1,0 +1,167 @@
+"""Every fast path against the plain reference implementation (issue 13): unrolled RNEA /
+CRBA for serial chains and the unrolled LDL^T solve, values and gradients, to 1e-10 in
+float64, for every plant, with the plant constant (pruned at trace time) and traced."""
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from robjax import _ldlt
+from robjax import dynamics as dyn
+from robjax import plants
+
+
+def scara_modified():
+    """RRP arm in modified DH with payload, gear ratios and friction (as tests/test_dynamics)."""
+    return plants.serial_chain(
+        a=[0.0, 0.4, 0.35], d=[0.3, 0.0, 0.0], alpha=[0.0, 0.0, np.pi], joint_types="RRP",
+        convention="modified", mass=[3.0, 2.0, 1.0],
+        com=[[0.2, 0.01, 0.0], [0.15, 0.0, 0.02], [0.0, 0.0, -0.1]],
+        inertia=[[0.02, 0.03, 0.04, 0.001, 0.0, 0.002], [0.01, 0.02, 0.02, 0.0, 0.001, 0.0],
+                 [0.005, 0.005, 0.001, 0.0, 0.0, 0.0]],
+        motor_inertia=[1e-4, 1e-4, 1e-4], gear_ratio=[50.0, -40.0, 20.0],
+        viscous=[1e-3, 1e-3, 1e-3], coulomb=[[0.1, -0.1], [0.05, -0.08], [0.2, -0.2]],
+        payload_mass=0.5, payload_com=[0.0, 0.0, 0.05], name="scara",
+    )
+
+
+def tilted_standard():
+    """Standard DH, prismatic middle joint, theta/offset set and a rotated base."""
+    c, s = np.cos(0.3), np.sin(0.3)
+    base = np.array([[c, 0, s, 0.1], [0, 1, 0, 0.0], [-s, 0, c, 0.2], [0, 0, 0, 1]])
+    return plants.serial_chain(
+        a=[0.1, 0.0, 0.3], d=[0.2, 0.1, 0.05], alpha=[0.4, -np.pi / 2, 0.2], joint_types="RPR",
+        offset=[0.1, 0.05, -0.2], theta=[0.0, 0.3, 0.0], mass=[1.0, 2.0, 0.5],
+        com=[[0.05, 0.0, 0.01], [0.0, 0.1, 0.0], [0.1, 0.02, 0.0]],
+        inertia=[[0.01, 0.02, 0.02, 0.001, 0.0, 0.0], [0.02, 0.02, 0.01, 0.0, 0.002, 0.0],
+                 [0.003, 0.004, 0.005, 0.0, 0.0, 0.001]],
+        motor_inertia=[1e-3, 1e-3, 1e-3], payload_mass=0.2, base=base, name="tilted",
+    )
+
+
+PLANTS = {
+    "single_joint": plants.single_joint(),
+    "scalar_nonlinear": plants.scalar_nonlinear(),
+    "planar2": plants.planar(2),
+    "planar3": plants.planar(3, lengths=[0.5, 0.4, 0.3], masses=[2.0, 1.5, 1.0], payload_mass=0.3),
+    "puma560": plants.puma560(),
+    "rx60": plants.rx60(),
+    "scara_modified": scara_modified(),
+    "tilted_standard": tilted_standard(),
+}
+FUNCS = ("mass_matrix", "gravity", "bias", "inverse_dynamics", "forward_dynamics")
+
+
+def _args(fn, q, qd, qdd):
+    return {"mass_matrix": (q,), "gravity": (q,), "bias": (q, qd)}.get(fn, (q, qd, qdd))
+
+
+def _states(n):
+    rng = np.random.default_rng(n)
+    return tuple(jnp.asarray(rng.uniform(-1.5, 1.5, (2, n))) for _ in range(3))
+
+
+def _all(plant, q, qd, qdd):
+    """Every fast-path function on a batch of two states (one compilation per path)."""
+    return {fn: jax.vmap(lambda *a, fn=fn: getattr(dyn, fn)(plant, *a))(*_args(fn, q, qd, qdd))
+            for fn in FUNCS}
+
+
+def _close(fast, ref, what):
+    for k in ref:
+        a, b = np.asarray(fast[k]), np.asarray(ref[k])
+        assert a.shape == b.shape and a.dtype == b.dtype, (what, k)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-10 * (1 + np.abs(b).max()), err_msg=f"{what} {k}")
+
+
+@pytest.mark.parametrize("name", list(PLANTS))
+def test_values_match_reference(name):
+    """Constant plant (closed over: constants folded, zeros pruned) and traced plant."""
+    plant = PLANTS[name]
+    x = _states(plant.dof)
+    constant = jax.jit(lambda *a: _all(plant, *a))
+    traced = jax.jit(_all)
+    fast_c, fast_t = constant(*x), traced(plant, *x)
+    with dyn.fast_path(False):
+        ref = jax.jit(_all)(plant, *x)
+    _close(fast_c, ref, "constant plant")
+    _close(fast_t, ref, "traced plant")
+
+
+def _grads(plant, q, qd, qdd):
+    """Reverse-mode gradients of a scalar of each function w.r.t. plant, q, qd, qdd."""
+    def loss(fn):
+        return lambda p, *x: jnp.sum(jnp.sin(getattr(dyn, fn)(p, *_args(fn, *x))))
+
+    out = {}
+    for fn in FUNCS:
+        gp, *gx = jax.grad(loss(fn), argnums=(0, 1, 2, 3))(plant, q, qd, qdd)
+        if hasattr(gp, "base"):  # see test_base_rotation_tangent
+            gp = dataclasses.replace(gp, base=jnp.zeros_like(gp.base))
+        out[fn] = (gp, *gx)
+    return out
+
+
+@pytest.mark.parametrize("name", list(PLANTS))
+def test_gradients_match_reference(name):
+    """Reverse mode with respect to the state and every plant parameter."""
+    plant = PLANTS[name]
+    q, qd, qdd = (x[0] for x in _states(plant.dof))
+    fast = jax.jit(_grads)(plant, q, qd, qdd)
+    with dyn.fast_path(False):
+        ref = jax.jit(_grads)(plant, q, qd, qdd)
+    for fn in FUNCS:
+        leaves_f, leaves_r = jax.tree.leaves(fast[fn]), jax.tree.leaves(ref[fn])
+        _close(dict(enumerate(leaves_f)), dict(enumerate(leaves_r)), fn)
+
+
+def test_base_rotation_tangent():
+    """The fast path uses the base pose only through R_base^T g (joint-space dynamics do not
+    depend on where the base is), so its gradient in ``base`` differs from the reference's
+    off SO(3) (directions that are not rotations); along a rotation they agree."""
+    plant = PLANTS["tilted_standard"]
+    q, qd, qdd = (x[0] for x in _states(plant.dof))
+    W = jnp.zeros((4, 4)).at[:3, :3].set(jnp.array([[0.0, -0.3, 0.2], [0.3, 0.0, -0.1], [-0.2, 0.1, 0.0]]))
+    tangent = jax.tree.map(jnp.zeros_like, plant)
+    tangent = dataclasses.replace(tangent, base=plant.base @ W)
+    for fn in FUNCS:
+        f = lambda p, fn=fn: getattr(dyn, fn)(p, *_args(fn, q, qd, qdd))  # noqa: E731
+        fast = jax.jvp(f, (plant,), (tangent,))[1]
+        with dyn.fast_path(False):
+            ref = jax.jvp(f, (plant,), (tangent,))[1]
+        np.testing.assert_allclose(fast, ref, atol=1e-10 * (1 + np.abs(ref).max()), err_msg=fn)
+
+
+def test_vmap_over_plants_and_float32():
+    """Batched plants (traced path) under vmap; float32 in, float32 out."""
+    plant = PLANTS["puma560"]
+    masses = plant.mass[None] * jnp.linspace(0.8, 1.2, 4)[:, None]
+    batch = jax.vmap(lambda m: dataclasses.replace(plant, mass=m))(masses)
+    q = jnp.linspace(-1.0, 1.0, 6)
+    fast = jax.vmap(lambda p: dyn.forward_dynamics(p, q, q, q))(batch)
+    with dyn.fast_path(False):
+        ref = jax.vmap(lambda p: dyn.forward_dynamics(p, q, q, q))(batch)
+    np.testing.assert_allclose(fast, ref, atol=1e-10 * (1 + np.abs(ref).max()))
+    p32 = jax.tree.map(lambda x: x.astype(jnp.float32), plant)
+    q32 = q.astype(jnp.float32)
+    out = jax.jit(dyn.forward_dynamics)(p32, q32, q32, q32)
+    assert out.dtype == jnp.float32
+    np.testing.assert_allclose(out, ref[2], rtol=2e-3, atol=2e-3 * np.abs(ref[2]).max())
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 7, 8])
+def test_ldlt_solve(n):
+    rng = np.random.default_rng(n)
+    A = rng.standard_normal((n, n))
+    M = jnp.asarray(A @ A.T + n * np.eye(n))
+    b = jnp.asarray(rng.standard_normal(n))
+    x = jax.jit(_ldlt.solve_spd)(M, b)
+    np.testing.assert_allclose(x, np.linalg.solve(np.asarray(M), np.asarray(b)), atol=1e-12)
+    gM, gb = jax.grad(lambda M, b: jnp.sum(jnp.sin(_ldlt.solve_spd(M, b))), argnums=(0, 1))(M, b)
+    rM, rb = jax.grad(lambda M, b: jnp.sum(jnp.sin(jnp.linalg.solve(M, b))), argnums=(0, 1))(M, b)
+    np.testing.assert_allclose(gb, rb, atol=1e-10)
+    # the unrolled solve reads the lower triangle only: compare the symmetrised gradient
+    np.testing.assert_allclose(np.tril(gM + gM.T - np.diag(np.diag(gM))),
+                               np.tril(rM + rM.T - np.diag(np.diag(rM))), atol=1e-10)

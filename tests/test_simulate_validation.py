@@ -1,0 +1,157 @@
+"""Issue 9: honest answers to bad input at the entry of simulate, and divergence flagged per
+sample (held state, finite values and gradients, a RuntimeWarning outside a trace).
+
+Kept small for the CI machine: one-joint plants, short horizons, shared jitted functions."""
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from robjax import metrics, trajectory
+from robjax.control import PD, PDGains, PIDGains
+from robjax.plants import planar, single_joint
+from robjax.simulate import divergence_report, simulate, simulate_jit
+
+X1 = (jnp.zeros(1), jnp.zeros(1))
+
+
+def _sim(**kw):
+    args = dict(plant=single_joint(), law=PD(), gains=PDGains(20.0, 2.0),
+                reference=trajectory.setpoint(jnp.zeros(1)), x0=X1)
+    args.update({k: kw.pop(k) for k in list(kw) if k in args})
+    kw.setdefault("dt", 1e-3)
+    kw.setdefault("steps", 4)
+    return simulate(args["plant"], args["law"], args["gains"], args["reference"], args["x0"], **kw)
+
+
+# ------------------------------------------------------------------ reference
+@pytest.mark.parametrize("make", [lambda q0, q1, T: trajectory.step(q1),
+                                  lambda q0, q1, T: trajectory.cubic(q0, q1, T)])
+def test_scalar_reference_on_one_joint_is_broadcast_to_joints(make):
+    """A scalar trajectory on a one-joint plant used to be recorded as (T,) against q (T, 1),
+    so q_ref - q broadcast to (T, T) and the ISE came out ~T times too large."""
+    dt, steps = 1e-2, 50
+    T = dt * steps
+    tr = simulate_jit(single_joint(), PD(), PDGains(20.0, 2.0), make(0.0, 1.0, T), X1, dt=dt, steps=steps)
+    assert tr.q_ref.shape == tr.qd_ref.shape == tr.qdd_ref.shape == tr.q.shape == (steps, 1)
+    e = tr.q_ref - tr.q
+    assert e.shape == (steps, 1)
+    want = np.trapezoid(np.asarray(e[:, 0]) ** 2, np.asarray(tr.t))
+    np.testing.assert_allclose(metrics.ise(tr.t, e), want, rtol=1e-12)
+    # the same rollout as with the (1,)-vector trajectory
+    vec = simulate_jit(single_joint(), PD(), PDGains(20.0, 2.0), make(jnp.zeros(1), jnp.ones(1), T),
+                       X1, dt=dt, steps=steps)
+    np.testing.assert_allclose(tr.q, vec.q, rtol=1e-14)
+    np.testing.assert_allclose(tr.q_ref, vec.q_ref, rtol=1e-14)
+
+
+def test_scalar_reference_is_broadcast_to_every_joint():
+    tr = _sim(plant=planar(2), reference=trajectory.step(0.5), x0=(jnp.zeros(2), jnp.zeros(2)))
+    assert tr.q_ref.shape == (4, 2)
+    np.testing.assert_allclose(tr.q_ref, 0.5)
+
+
+@pytest.mark.parametrize("reference, match", [
+    (trajectory.setpoint(jnp.zeros(3)), r"reference output q_d .*\(2,\)"),
+    (lambda t: (jnp.zeros(2), jnp.zeros(3), jnp.zeros(2)), "reference output qd_d"),
+    (lambda t: (jnp.zeros(2), jnp.zeros(2), jnp.zeros((2, 2))), "reference output qdd_d"),
+    (lambda t: (jnp.zeros(2), jnp.zeros(2)), r"reference\(t\) must return"),
+    (jnp.zeros(2), "reference must be a callable"),
+    ((jnp.zeros(2), jnp.zeros(2), jnp.zeros(2)), "reference must be a callable"),
+])
+def test_bad_reference_raises_naming_reference(reference, match):
+    with pytest.raises(ValueError, match=match):
+        _sim(plant=planar(2), reference=reference, x0=(jnp.zeros(2), jnp.zeros(2)))
+
+
+# ------------------------------------------------------------------ gains
+@pytest.mark.parametrize("gains, match", [
+    (PDGains(jnp.nan, 2.0), r"gains\.kp must be finite"),
+    (PDGains(20.0, jnp.array([1.0, jnp.inf])), r"gains\.kd"),
+    (PDGains(jnp.ones(3), 2.0), r"gains\.kp must be a scalar, \(1,\)"),
+    (PIDGains(20.0, 1.0, 2.0), "PDGains"),
+    ((20.0, 2.0), "PDGains"),
+])
+def test_bad_gains_raise_naming_the_leaf(gains, match):
+    with pytest.raises(ValueError, match=match):
+        _sim(gains=gains)
+
+
+def test_concrete_bad_gain_raises_under_jit():
+    """A Python-float gain inside a jitted loss is still concrete: NaN is caught."""
+    f = jax.jit(lambda kp: _sim(gains=PDGains(kp, jnp.nan)).q)
+    with pytest.raises(ValueError, match=r"gains\.kd must be finite"):
+        f(20.0)
+
+
+def test_bad_law_raises():
+    with pytest.raises(ValueError, match="law"):
+        _sim(law=object())
+
+
+# ------------------------------------------------------------------ horizon
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(steps=10, duration=0.01), "not both"),
+    (dict(steps=None, duration=-1.0), "duration"),
+    (dict(steps=None, duration=1e-5), "duration"),
+    (dict(steps=True), "steps"),
+    (dict(state_bound=0.0), "state_bound"),
+    (dict(state_bound=jnp.nan), "state_bound"),
+    (dict(state_bound=1.0, x0=(jnp.full(1, 2.0), jnp.zeros(1))), "state_bound"),
+    (dict(environment=object()), "environment"),
+])
+def test_bad_options_raise_naming_the_argument(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        _sim(**kwargs)
+
+
+# ------------------------------------------------------------------ divergence
+STIFF = dict(dt=1e-2, steps=20, integrator="euler")  # kp = 1e6 on M = 0.5: |1 - h^2 kp / M| >> 1
+
+
+def test_stiff_gain_with_coarse_step_diverges_flagged_held_and_warned():
+    with pytest.warns(RuntimeWarning, match="diverged.*sampled_closed_loop"):
+        tr = simulate(single_joint(), PD(), PDGains(1e6, 10.0), trajectory.step(1.0), X1, **STIFF)
+    assert tr.diverged.shape == () and bool(tr.diverged)
+    for x in (tr.q, tr.qd, tr.tau):
+        assert np.all(np.isfinite(x))
+    assert np.abs(tr.q).max() <= 1e6 and np.abs(tr.qd).max() <= 1e6
+    np.testing.assert_array_equal(tr.q[-5:], np.broadcast_to(tr.q[-1], (5, 1)))  # held
+    with pytest.warns(RuntimeWarning, match="diverged"):
+        simulate_jit(single_joint(), PD(), PDGains(1e6, 10.0), trajectory.step(1.0), X1, **STIFF)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ok = simulate_jit(single_joint(), PD(), PDGains(20.0, 2.0), trajectory.step(1.0), X1, **STIFF)
+    assert not bool(ok.diverged)
+
+
+def test_state_bound_option_sets_the_divergence_threshold():
+    kw = dict(STIFF, steps=5)
+    loose = simulate_jit(single_joint(), PD(), PDGains(20.0, 2.0), trajectory.step(1.0), X1, **kw)
+    assert not bool(loose.diverged)
+    with pytest.warns(RuntimeWarning):
+        tight = simulate_jit(single_joint(), PD(), PDGains(20.0, 2.0), trajectory.step(1.0), X1,
+                             state_bound=1e-3, **kw)
+    assert bool(tight.diverged) and np.abs(tight.q).max() <= 1e-3
+
+
+def test_batch_with_one_diverging_sample_has_finite_gradient_and_report():
+    kps = jnp.array([20.0, 1e6, 40.0])
+
+    def loss(kp):
+        tr = simulate(single_joint(), PD(), PDGains(kp, 10.0), trajectory.step(1.0), X1, **STIFF)
+        return jnp.sum((tr.q_ref - tr.q) ** 2), tr
+
+    (vals, trs), grads = jax.jit(jax.vmap(jax.value_and_grad(loss, has_aux=True)))(kps)
+    np.testing.assert_array_equal(trs.diverged, [False, True, False])
+    count, idx = divergence_report(trs)
+    assert count == 1 and idx.tolist() == [1]
+    assert np.all(np.isfinite(vals)) and np.all(np.isfinite(grads))
+    assert np.all(np.isfinite(trs.q))
+    g_mean = jax.jit(jax.grad(lambda k: jnp.mean(jax.vmap(lambda x: loss(x)[0])(k))))(kps)
+    assert np.all(np.isfinite(g_mean))
+    # the stable samples' gradients are those of the unbatched rollouts
+    g0 = jax.jit(jax.grad(lambda k: loss(k)[0]))(kps[0])
+    np.testing.assert_allclose(grads[0], g0, rtol=1e-12)

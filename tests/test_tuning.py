@@ -1,0 +1,228 @@
+"""tuning: LQ check against design.lqr, return to a known optimum, bitwise resume, safe
+steps, ValueErrors, baselines under a budget, MJX vs analytic, Result round trip, FD grads."""
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tuning
+from robjax import uncertainty as unc
+from robjax.control import PD, PDGains
+from robjax.design import linearize, lqr
+from robjax.plants import single_joint
+from robjax.simulate import simulate
+from robjax.trajectory import quintic, setpoint
+from tuning import goals, params, risk
+from tuning.objective import make_loss, make_loss_and_grad
+
+
+def _design_pd(M, b, zeta, wn):
+    """robjax.design.pd_gains read by name (kp/kd once the lower-case family lands)."""
+    from robjax.design import pd_gains
+    d = pd_gains(M, b, zeta, wn)
+    kp = d.kp if hasattr(d, "kp") else d.KP
+    kd = d.kd if hasattr(d, "kd") else d.KD
+    return PDGains(jnp.atleast_1d(kp), jnp.atleast_1d(kd))
+
+
+@pytest.fixture(scope="module")
+def small():
+    """A 1-DOF PD tracking problem with mass/friction uncertainty (100 steps, 6 samples)."""
+    plant = single_joint()
+    task = tuning.Task(quintic(jnp.zeros(1), jnp.ones(1), 0.6), (jnp.zeros(1), jnp.zeros(1)))
+    spec = unc.Spec(perturbations=(unc.scale("M", 0.7, 1.3), unc.scale("b", 0.5, 2.0)))
+    return tuning.Problem(plant=plant, law=PD(), gains=PDGains(jnp.array([20.0]), jnp.array([4.0])),
+                          tasks=task, dt=0.01, steps=100, uncertainty=spec, n_train=6, n_heldout=8,
+                          goals=[goals.tracking("rms"), goals.effort(weight=1e-5)],
+                          risk=risk.cvar(0.5), name="small")
+
+
+# ----------------------------------------------------------------------------- LQ check
+def test_lq_matches_design_lqr():
+    """PD on M qdd = tau (exact linearisation), J = ∫ xᵀQx + uᵀRu over random x0:
+    the tuned (kp, kd) equal lqr's K within 1 % (dt = 1 ms: sampled-data bias ~0.2 %)."""
+    plant = single_joint(M=1.0, b=0.0, g=0.0)
+    Q, R = np.diag([100.0, 1.0]), np.array([[1.0]])
+    K = np.asarray(lqr(*linearize(plant, jnp.zeros(1))[:2], Q, R).K).ravel()
+    x0s = np.random.default_rng(0).standard_normal((8, 2))
+    tasks = [tuning.Task(setpoint(jnp.zeros(1)), (jnp.array([a]), jnp.array([b]))) for a, b in x0s]
+    prob = tuning.Problem(plant=plant, law=PD(), gains=PDGains(jnp.array([3.0]), jnp.array([2.0])),
+                          tasks=tasks, dt=0.001, steps=5000, goals=[goals.lq(Q, R)],
+                          sim=dict(integrator="euler"))
+    res = tuning.tune(prob, optimizer="lbfgs", iters=25, patience=3, tol=1e-10)
+    got = np.array([float(res.gains.kp[0]), float(res.gains.kd[0])])
+    assert np.all(np.abs(got / K - 1) < 0.01), (got, K)
+
+
+# ----------------------------------------------------------------------------- nominal check
+def test_nominal_returns_to_known_design():
+    """No uncertainty; the cost is the squared distance to the design's own closed-loop
+    response (optimum: the design, ζ = 1, ω_n = 6); from 0.4x / 2x it comes back."""
+    plant = single_joint()
+    design = _design_pd(0.5, 0.1, 1.0, 6.0)
+    task = tuning.Task(quintic(jnp.zeros(1), jnp.ones(1), 0.5), (jnp.zeros(1), jnp.zeros(1)))
+    star = simulate(plant, PD(), design, task.reference, task.x0, dt=0.01, steps=100)
+
+    def match(tr, g):
+        return jnp.sum((tr.q - star.q) ** 2 + 0.1 * (tr.qd - star.qd) ** 2)
+
+    start = PDGains(design.kp * 0.4, design.kd * 2.0)
+    prob = tuning.Problem(plant=plant, law=PD(), gains=start, tasks=task, dt=0.01, steps=100,
+                          goals=[goals.custom("match", match)])
+    res = tuning.tune(prob, optimizer="lbfgs", iters=40, patience=3, tol=1e-12)
+    np.testing.assert_allclose(res.gains.kp, design.kp, rtol=1e-4)
+    np.testing.assert_allclose(res.gains.kd, design.kd, rtol=1e-4)
+
+
+# ----------------------------------------------------------------------------- gradients
+def test_gradient_matches_finite_differences(small):
+    plants, axes, n = small.samples("train")
+    lg = jax.jit(make_loss_and_grad(small, axes, n))
+    lo = jax.jit(make_loss(small, axes))
+    x = params.init_params(small.free, small.gains)
+    lam = jnp.zeros(0)
+    _, _, g, nbad = lg(x, plants, lam, 10.0)
+    assert int(nbad) == 0
+    h = 1e-6
+    for i in range(len(x)):
+        e = [jnp.zeros_like(v) for v in x]
+        e[i] = e[i] + h
+        up = lo([a + b for a, b in zip(x, e)], plants, lam, 10.0)[0]
+        dn = lo([a - b for a, b in zip(x, e)], plants, lam, 10.0)[0]
+        np.testing.assert_allclose(g[i], (up - dn) / (2 * h), rtol=1e-5)
+
+
+def test_params_transforms_roundtrip_and_grad():
+    g = (jnp.diag(jnp.array([4.0, 9.0])), jnp.array([0.3, 0.7]), 2.0)
+    free = (params.positive("per_joint"), params.box(0.0, 1.0), params.fixed())
+    x = params.init_params(free, g)
+    back = params.to_gains(free, g, x)
+    np.testing.assert_allclose(back[0], g[0])
+    np.testing.assert_allclose(back[1], g[1])
+    assert back[2] == 2.0
+    shared = params.to_gains(params.positive("shared"), (jnp.array([2.0, 8.0]),),
+                             params.init_params(params.positive("shared"), (jnp.array([2.0, 8.0]),)))
+    np.testing.assert_allclose(shared[0], [5.0, 5.0])
+    dg = jax.grad(lambda x: jnp.sum(jax.jit(lambda x: params.to_gains(free, g, x)[0])(x)))(x)
+    np.testing.assert_allclose(dg[0], [4.0, 9.0])
+
+
+def test_risk_aggregates():
+    x = jnp.arange(10.0)
+    assert float(risk.cvar(0.9)(x)) == 9.0
+    assert float(risk.cvar(0.8)(x)) == 8.5
+    assert float(risk.mean(x)) == 4.5
+    assert float(risk.mean(x)) < float(risk.smooth_max(0.5)(x)) < 9.0 + 1e-9
+    assert abs(float(risk.chance(4.5, 1e-3)(x)) - 0.5) < 1e-6
+    assert risk.from_dict(risk.cvar(0.9).to_dict()) == risk.cvar(0.9)
+    assert np.all(np.isfinite(jax.grad(risk.cvar(0.9))(x)))
+
+
+# ----------------------------------------------------------------------------- solver safety
+def test_resume_is_bitwise_identical(small, tmp_path):
+    kw = dict(iters=10, lr=0.05)
+    full = tuning.tune(small, **kw)
+    part = tuning.tune(small, iters=6, lr=0.05, checkpoint_dir=tmp_path, checkpoint_every=3)
+    assert part.solver["iterations_run"] == 6
+    resumed = tuning.tune(small, checkpoint_dir=tmp_path, checkpoint_every=3, resume=True, **kw)
+    assert resumed.solver["iterations_run"] == 10
+    for a, b in zip(jax.tree.leaves(full.gains), jax.tree.leaves(resumed.gains)):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    assert [h["loss"] for h in full.history] == [h["loss"] for h in resumed.history]
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_destabilising_lr_ends_finite_with_message(small):
+    res = tuning.tune(small, iters=12, lr=1e3, clip=None)
+    assert all(np.all(np.isfinite(np.asarray(v))) for v in jax.tree.leaves(res.gains))
+    assert res.messages and "rejected" in res.messages[0]
+    assert any(not h["accepted"] for h in res.history)
+    assert res.history[-1]["lr"] < 1e3
+
+
+def test_constraint_met_by_augmented_lagrangian(small):
+    """min CVaR rms s.t. worst-case peak torque <= 12 N m (unconstrained tuning exceeds it)."""
+    prob = small.replace(goals=[goals.tracking("rms")],
+                         constraints=[goals.Constraint(goals.peak_torque(), 12.0, risk.worst)])
+    res = tuning.tune(prob, iters=80, lr=0.05, al_every=10, mu=1.0)
+    ver = tuning.evaluate(prob, res.gains, baseline=prob.gains)
+    assert res.constraints["peak_torque"] <= 0.05
+    assert ver["tuned"]["constraints"]["peak_torque"]["value"] <= 0.1
+
+
+# ----------------------------------------------------------------------------- validation
+def test_bad_problems_raise_value_error_naming_the_argument(small):
+    base = dict(plant=small.plant, law=small.law, gains=small.gains, tasks=small.tasks, dt=0.01,
+                steps=50, goals=small.goals)
+    with pytest.raises(ValueError, match="colour"):
+        tuning.Problem(**base, colour="red")
+    with pytest.raises(ValueError, match="free"):
+        tuning.Problem(**{**base, "free": (params.positive(),)})
+    with pytest.raises(ValueError, match="steps"):
+        tuning.Problem(**{**base, "steps": 0})
+    with pytest.raises(ValueError, match="n_heldout"):
+        tuning.Problem(**base, n_heldout=0)
+    with pytest.raises(ValueError, match="goals"):
+        tuning.Problem(**{**base, "goals": [goals.custom("vector", lambda tr, g: tr.q[:, 0])]})
+    with pytest.raises(ValueError, match="sim"):
+        tuning.Problem(**base, sim=dict(integrater="rk4"))
+    with pytest.raises(ValueError, match="uncertainty"):
+        tuning.Problem(**base, uncertainty=unc.Spec(perturbations=(unc.scale("nope", 0.5, 1.5),)))
+    with pytest.raises(ValueError, match="key_heldout"):
+        tuning.Problem(**base, key_train=3, key_heldout=3)
+    with pytest.raises(ValueError, match="dt"):
+        tuning.Problem(**{**base, "dt": -1.0})
+
+
+# ----------------------------------------------------------------------------- baselines
+@pytest.mark.parametrize("name", ["cma_es", "random_search", "optuna_search"])
+def test_baselines_run_under_budget(small, name):
+    budget = 6 * 16 * 3
+    res = getattr(tuning.baselines, name)(small, budget, popsize=16) if name != "cma_es" else \
+        tuning.baselines.cma_es(small, budget, popsize=16)
+    assert res.solver["rollouts"] <= budget
+    assert res.history[-1]["loss"] <= res.history[0]["loss"] + 1e-12
+    assert all(np.all(np.asarray(v) > 0) for v in jax.tree.leaves(res.gains))
+
+
+# ----------------------------------------------------------------------------- verification + IO
+def test_evaluate_and_result_roundtrip(small, tmp_path):
+    res = tuning.tune(small, iters=15, lr=0.05, evaluate=True)
+    v = res.verification
+    assert v["tuned"]["stable_fraction"] == 1.0 and v["tuned"]["linear_stable_fraction"] == 1.0
+    assert v["tuned"]["goals"]["rms"]["cvar90"] < v["baseline"]["goals"]["rms"]["cvar90"]
+    assert v["tuned"]["routh"]["stable"]
+    assert len(v["tuned"]["nominal_poles"]["damping"]) == 2
+    path = tmp_path / "r.json"
+    res.save(path)
+    json.loads(path.read_text())
+    back = tuning.load(path)
+    assert type(back.gains) is PDGains
+    for a, b in zip(jax.tree.leaves(res.gains), jax.tree.leaves(back.gains)):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    assert back.history[-1]["loss"] == res.history[-1]["loss"]
+    assert back.verification["tuned"]["goals"]["rms"] == v["tuned"]["goals"]["rms"]
+    assert back.seeds == res.seeds and back.problem == json.loads(json.dumps(res.problem))
+    for f in (tuning.plots.loss_history(back, tmp_path / "l.png"),
+              tuning.plots.goals_before_after(back, tmp_path / "g.png"),
+              tuning.plots.sample_histograms(back, tmp_path / "h.png", "rms")):
+        assert (tmp_path / f.split("/")[-1]).stat().st_size > 0
+
+
+# ----------------------------------------------------------------------------- MJX backend
+def test_mjx_backend_reaches_analytic_gains():
+    from robjax import mjx as rmjx
+
+    analytic = single_joint(M=0.5, b=0.1, g=0.0)
+    task = tuning.Task(quintic(jnp.zeros(1), jnp.ones(1), 0.4), (jnp.zeros(1), jnp.zeros(1)))
+    common = dict(law=PD(), gains=PDGains(jnp.array([10.0]), jnp.array([2.0])), tasks=task, dt=0.01,
+                  steps=60, sim=dict(integrator="euler"),
+                  goals=[goals.tracking("ise"), goals.effort(weight=1e-4)])
+    pa = tuning.Problem(plant=analytic, **common)
+    pm = tuning.Problem(plant=rmjx.mjx_plant(analytic), backend="mjx", **common)
+    ra = tuning.tune(pa, optimizer="lbfgs", iters=20, patience=3, tol=1e-12)
+    rm = tuning.tune(pm, optimizer="lbfgs", iters=20, patience=3, tol=1e-12)
+    for a, b in zip(jax.tree.leaves(ra.gains), jax.tree.leaves(rm.gains)):
+        np.testing.assert_allclose(a, b, rtol=1e-3)

@@ -1,0 +1,103 @@
+"""Held-out verification: tuned gains side by side with the analytic design.
+
+On the n_heldout samples drawn with ``key_heldout`` (never seen in training) each goal's
+per-sample values and their risk aggregates (mean, CVaR_0.9, worst, the goal's own risk),
+the fraction of samples that stay stable (finite, peak error below ``divergence_bound``)
+and, for every sample, whether the loop linearised at q_eq is Hurwitz; at the nominal
+plant the closed-loop poles with ζ = −Re p/|p| and ω_n = |p|, and a Routh verdict on the
+characteristic polynomial det(sI − A_cl) (rx60 seed eqs. 8-12 linearisation).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from robjax.design import routh
+from tuning import params as _params
+from tuning import risk as _risk
+from tuning.goals import closed_loop_poles
+from tuning.objective import batched_values, control_period, diverged, sanitize
+
+
+def _poles(problem, plant, gains):
+    return closed_loop_poles(plant, problem.law, gains, problem.equilibrium, control_period(problem))
+
+
+def gains_metrics(problem, gains, plants=None, axes=None, n=None):
+    """Held-out metrics of one gains pytree (a dict of plain floats and lists)."""
+    if plants is None:
+        plants, axes, n = problem.samples("heldout")
+    prob, fn = _values_fn(problem, gains, axes)
+    x = _params.init_params(prob.free, gains)
+    vals, peak = fn(x, plants)
+    clean, bad = sanitize(prob, vals, peak)
+    out = {"stable_fraction": float(1.0 - jnp.mean(bad)), "n": int(vals.shape[0]), "goals": {}}
+    c90 = _risk.cvar(0.9)
+    for k, g in enumerate(prob.all_goals):
+        v = clean[:, k]
+        out["goals"][g.name] = dict(
+            mean=float(jnp.mean(v)), cvar90=float(c90(v)), worst=float(jnp.max(v)),
+            risk=float(prob.risk_of(g)(v)), samples=np.asarray(v).tolist())
+    for c in prob.constraints:
+        k = list(prob.all_goals).index(c.goal)
+        val = float(prob.risk_of(c)(clean[:, k]) - c.upper)
+        out.setdefault("constraints", {})[c.name] = dict(value=val, met=bool(val <= 1e-9))
+    # linearised stability of every held-out sample and nominal poles
+    try:
+        if axes is None:
+            lin = _poles(prob, plants, gains)[None]
+        else:
+            lin = jax.vmap(lambda p: _poles(prob, p, gains), in_axes=(axes,))(plants)
+        margin = -np.max(np.real(np.asarray(lin)), axis=-1)
+        out["linear_stable_fraction"] = float(np.mean(margin > 0))
+        out["linear_margin_min"] = float(np.min(margin))
+    except Exception as e:  # noqa: BLE001 - e.g. a backend without Jacobians
+        out["linear_stable_fraction"] = None
+        out["linear_error"] = repr(e)
+    try:
+        p = np.asarray(_poles(prob, prob.plant, gains))
+        wn = np.abs(p)
+        out["nominal_poles"] = dict(real=p.real.tolist(), imag=p.imag.tolist(),
+                                    damping=(-p.real / np.where(wn > 0, wn, 1.0)).tolist(),
+                                    natural_frequency=wn.tolist(), margin=float(-np.max(p.real)))
+        coeffs = np.real(np.poly(p))
+        r = routh(jnp.asarray(coeffs))
+        out["routh"] = dict(coefficients=coeffs.tolist(), first_column=np.asarray(r.first_column).tolist(),
+                            stable=bool(r.stable))
+    except Exception as e:  # noqa: BLE001
+        out["nominal_poles"] = None
+        out["poles_error"] = repr(e)
+    return out
+
+
+_CACHE: dict = {}
+
+
+def _values_fn(problem, gains, axes):
+    """(problem with every leaf free, jitted values) - cached per problem and gains structure,
+    so evaluating many gains of one problem compiles once."""
+    key = (id(problem), jax.tree.structure(gains), tuple(np.shape(g) for g in jax.tree.leaves(gains)), repr(axes))
+    if key not in _CACHE:
+        prob = problem.replace(gains=gains, free=_free_all_real(gains))
+        _CACHE[key] = (prob, jax.jit(lambda x, p: batched_values(prob, x, p, axes)), problem)
+    prob, fn, _ = _CACHE[key]
+    return prob, fn
+
+
+def _free_all_real(gains):
+    from tuning.params import Param
+    return jax.tree.map(lambda _: Param("real", "full"), gains)
+
+
+def evaluate(problem, gains, *, baseline=None) -> dict:
+    """Held-out report of ``gains`` and (side by side) of ``baseline`` (e.g. the analytic
+    design); ``margin`` = baseline − tuned for each goal's CVaR_0.9 and risk aggregate."""
+    plants, axes, n = problem.samples("heldout")
+    out = {"tuned": gains_metrics(problem, gains, plants, axes, n)}
+    if baseline is not None:
+        out["baseline"] = gains_metrics(problem, baseline, plants, axes, n)
+        out["margin"] = {name: dict(cvar90=out["baseline"]["goals"][name]["cvar90"] - d["cvar90"],
+                                    risk=out["baseline"]["goals"][name]["risk"] - d["risk"])
+                         for name, d in out["tuned"]["goals"].items()}
+    return out

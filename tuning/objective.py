@@ -1,0 +1,130 @@
+"""The loss of a :class:`~tuning.problem.Problem` and its gradient, robust to divergence.
+
+Per sample i the goal vector J_i = [J_1(g; P_i), ..., J_K(g; P_i)] is computed by batched
+rollouts (vmap over tasks and samples).  A sample is *diverged* when J_i or its peak error
+is non-finite or the peak error exceeds ``divergence_bound``; its goals are replaced by the
+goals' finite ``penalty`` values and its gradient by 0.  The gradient is assembled per
+sample,
+
+    ∇L = Σ_i [∂L/∂J_i]ᵀ ∇_x J_i      (rows with non-finite ∇_x J_i dropped),
+
+with one forward and one backward pass (``jax.vjp`` with respect to x broadcast over the
+samples), so a NaN in one sample never reaches the gains (STYLE.md: make the unsafe branch
+safe first).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from tuning import params as _params
+
+
+def rollout(problem, plant, gains, task):
+    """One closed-loop Trajectory of ``task`` on ``plant`` with the problem's backend."""
+    kw = dict(dt=problem.dt, steps=problem.steps, **problem.sim)
+    if problem.backend == "mjx":
+        from robjax.mjx import simulate_mjx
+        return simulate_mjx(plant, problem.law, gains, task.reference, task.x0, **kw)
+    from robjax.simulate import simulate
+    return simulate(plant, problem.law, gains, task.reference, task.x0, **kw)
+
+
+def control_period(problem) -> float:
+    return problem.dt * problem.sim.get("control_every", 1)
+
+
+def sample_values_raw(problem, x, plant, goals=None, task=None):
+    """(J (K,), peak error) of one plant sample for free parameters ``x`` (every goal of the
+    problem, soft then constrained, unless ``goals``; all tasks unless one ``task``)."""
+    goals = problem.all_goals if goals is None else goals
+    gains = _params.to_gains(problem.free, problem.gains, x)
+    tasks = problem.stacked_tasks if task is None else jax.tree.map(lambda a: a[None], task)
+    roll = [g for g in goals if g.kind == "rollout"]
+    vals = {}
+
+    def per_task(t):  # the rollout also gives the peak error used to detect divergence
+        tr = rollout(problem, plant, gains, t)
+        return [jnp.asarray(g.fn(tr, gains)) for g in roll], jnp.max(jnp.abs(tr.q_ref - tr.q))
+
+    outs, peaks = jax.vmap(per_task)(tasks)
+    for g, v in zip(roll, outs):
+        vals[g.name] = jnp.mean(v, axis=0)
+    peak = jnp.max(peaks)
+    for g in goals:
+        if g.kind == "model":
+            vals[g.name] = jnp.asarray(g.fn(plant, problem.law, gains, problem.equilibrium,
+                                            control_period(problem)))
+    return jnp.stack([vals[g.name] for g in goals]), peak
+
+
+def batched_values(problem, x, plants, axes):
+    """(J (n, K), peak (n,)) over a batch of plants (``axes`` None: the nominal plant, n=1)."""
+    if axes is None:
+        v, p = sample_values_raw(problem, x, plants)
+        return v[None], p[None]
+    return jax.vmap(lambda p: sample_values_raw(problem, x, p), in_axes=(axes,))(plants)
+
+
+def penalties(problem):
+    return jnp.asarray([g.penalty for g in problem.all_goals])
+
+
+def diverged(problem, vals, peak):
+    return (~jnp.all(jnp.isfinite(vals), axis=-1)) | ~jnp.isfinite(peak) | (peak > problem.divergence_bound)
+
+
+def sanitize(problem, vals, peak):
+    bad = diverged(problem, vals, peak)
+    return jnp.where(bad[:, None], penalties(problem)[None, :], jnp.where(jnp.isfinite(vals), vals, 0.0)), bad
+
+
+def aggregate(problem, vals, lam, mu):
+    """(loss, parts) from sanitized per-sample goals ``vals`` (n, K): parts holds each goal's
+    risk aggregate, each constraint's value C_c and the soft objective."""
+    G = len(problem.goals)
+    goals = {}
+    soft = 0.0
+    for k, g in enumerate(problem.goals):
+        a = problem.risk_of(g)(vals[:, k])
+        goals[g.name] = a
+        soft = soft + g.weight * a
+    cons = {}
+    al = 0.0
+    for c_i, c in enumerate(problem.constraints):
+        v = problem.risk_of(c)(vals[:, G + c_i]) - c.upper
+        cons[c.name] = v
+        al = al + (jax.nn.relu(lam[c_i] + mu * v) ** 2 - lam[c_i] ** 2) / (2.0 * mu)
+    return soft + al, dict(objective=soft, goals=goals, constraints=cons)
+
+
+def make_loss_and_grad(problem, axes, n):
+    """``f(x, plants, lam, mu) -> (loss, parts, grad, n_diverged)`` over ``n`` samples (jit it)."""
+    def f(x, plants, lam, mu):
+        if axes is None:
+            per = lambda xs: jax.vmap(lambda xi: sample_values_raw(problem, xi, plants))(xs)  # noqa: E731
+        else:
+            per = lambda xs: jax.vmap(lambda xi, p: sample_values_raw(problem, xi, p),  # noqa: E731
+                                      in_axes=(0, axes))(xs, plants)
+        xs = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), x)
+        (vals, peak), vjp = jax.vjp(per, xs)
+        clean, bad = sanitize(problem, vals, peak)
+        (loss, parts), cot = jax.value_and_grad(lambda v: aggregate(problem, v, lam, mu), has_aux=True)(clean)
+        cot = jnp.where(bad[:, None], 0.0, cot)
+        rows = vjp((cot, jnp.zeros_like(peak)))[0]
+        ok = jnp.ones((n,), bool)
+        for r in jax.tree.leaves(rows):
+            ok = ok & jnp.all(jnp.isfinite(r.reshape(n, -1)), axis=1)
+        grad = jax.tree.map(lambda r: jnp.sum(jnp.where(ok.reshape((n,) + (1,) * (r.ndim - 1)), r, 0.0), 0), rows)
+        return loss, parts, grad, jnp.sum(bad) + jnp.sum(~ok & ~bad)
+    return f
+
+
+def make_loss(problem, axes):
+    """``f(x, plants, lam, mu) -> (loss, parts, n_diverged)`` (forward only; jit/vmap it)."""
+    def f(x, plants, lam, mu):
+        vals, peak = batched_values(problem, x, plants, axes)
+        clean, bad = sanitize(problem, vals, peak)
+        loss, parts = aggregate(problem, clean, lam, mu)
+        return loss, parts, jnp.sum(bad)
+    return f

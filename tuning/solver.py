@@ -1,0 +1,233 @@
+"""``tune``: gradient descent on the problem's loss with optax, safely.
+
+Each iteration evaluates (L, ∇L) at x_k on the training samples (common random numbers, or
+fresh samples per iteration with ``resample=True``), then takes x_{k+1} = x_k + optax
+update (Adam by default, gradient clipped to a global norm ``clip``; or L-BFGS with a
+backtracking line search).  A step whose loss or gradient is non-finite, that makes more
+training samples diverge than at the start, or whose loss grows beyond ``max_increase``
+times the best so far is *rejected*: x and the optimiser state go back to the last
+accepted point and the learning rate is halved (recorded in the history and messages), so
+the returned gains are always finite.  Hard constraints C_c <= 0 are met by the augmented
+Lagrangian: every ``al_every`` iterations λ_c ← max(0, λ_c + μ C_c) (Hestenes–Powell).
+
+Checkpoints (``checkpoint_dir``) are written atomically (a temporary file, then
+``os.replace``) and hold every piece of state, so a resumed run returns bitwise the same
+gains as an uninterrupted one.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from tuning import params as _params
+from tuning.objective import make_loss_and_grad, make_loss
+
+CHECKPOINT = "tune_state.pkl"
+_norm = getattr(getattr(optax, "tree", None), "norm", None) or optax.global_norm
+
+
+def _optimizer(optimizer, lr, clip):
+    if optimizer == "adam":
+        def make(learning_rate):
+            parts = [optax.clip_by_global_norm(clip)] if clip is not None else []
+            return optax.chain(*parts, optax.adam(learning_rate))
+        return optax.inject_hyperparams(make)(learning_rate=lr), "adam"
+    if optimizer == "lbfgs":
+        ls = optax.scale_by_backtracking_linesearch(max_backtracking_steps=20)
+        return optax.lbfgs(learning_rate=None, linesearch=ls), "lbfgs"
+    if isinstance(optimizer, optax.GradientTransformation):
+        return optimizer, "custom"
+    raise ValueError(f"optimizer must be 'adam', 'lbfgs' or an optax.GradientTransformation, got {optimizer!r}")
+
+
+def _set_lr(state, lr):
+    if hasattr(state, "hyperparams") and "learning_rate" in state.hyperparams:
+        hp = dict(state.hyperparams)
+        hp["learning_rate"] = jnp.asarray(lr, jnp.asarray(hp["learning_rate"]).dtype)
+        return state._replace(hyperparams=hp)
+    return state
+
+
+def _to_host(tree):
+    return jax.tree.map(lambda a: np.asarray(a) if isinstance(a, (jax.Array, np.ndarray)) else a, tree)
+
+
+def _to_device(tree):
+    return jax.tree.map(lambda a: jnp.asarray(a) if isinstance(a, np.ndarray) else a, tree)
+
+
+def save_state(path, state: dict):
+    """Atomic pickle: write ``path.tmp`` then ``os.replace`` it over ``path``."""
+    tmp = f"{path}.tmp"
+    with open(tmp, "wb") as f:
+        pickle.dump(_to_host(state), f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def load_state(path) -> dict:
+    with open(path, "rb") as f:
+        return _to_device(pickle.load(f))
+
+
+def _floats(tree):
+    return jax.tree.map(lambda a: float(a), tree)
+
+
+def _gains_lists(gains):
+    return [np.asarray(g, dtype=float).tolist() for g in jax.tree.leaves(gains)]
+
+
+def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip: float | None = 10.0,
+         x64: bool | None = None, resample: bool = False, patience: int | None = None, tol: float = 1e-6,
+         checkpoint_dir=None, checkpoint_every: int | None = None, resume: bool = True,
+         progress: bool = False, mu: float = 10.0, al_every: int = 20, max_increase: float = 10.0,
+         min_lr: float | None = None, evaluate: bool = False):
+    """Tune ``problem.gains``; returns a :class:`tuning.Result` (see the module docstring).
+
+    Args:
+      optimizer: "adam" (default), "lbfgs" (needs common random numbers) or an optax transform.
+      iters, lr, clip: iterations, learning rate, global-norm gradient clip (None: none).
+      x64: enable float64 first (a global JAX setting).
+      resample: fresh training samples every iteration (key fold_in(key_train, k)) instead
+        of common random numbers.
+      patience, tol: stop after ``patience`` iterations without a relative improvement > tol.
+      checkpoint_dir, checkpoint_every, resume: atomic checkpoints every k iterations (and at
+        the end); with ``resume`` an existing checkpoint is continued.
+      mu, al_every: augmented-Lagrangian penalty and multiplier-update period.
+      max_increase: reject a step whose loss exceeds this factor times the best loss.
+      evaluate: run :func:`tuning.evaluate` on the held-out set before returning.
+    """
+    from tuning.result import Result, versions
+
+    if x64:
+        jax.config.update("jax_enable_x64", True)
+    if not isinstance(iters, int) or iters < 0:
+        raise ValueError(f"iters must be a non-negative integer, got {iters!r}")
+    if not lr > 0:
+        raise ValueError(f"lr must be positive, got {lr!r}")
+    if optimizer == "lbfgs" and resample:
+        raise ValueError("optimizer: 'lbfgs' needs common random numbers (resample=False)")
+    if checkpoint_every is not None and (not isinstance(checkpoint_every, int) or checkpoint_every < 1):
+        raise ValueError(f"checkpoint_every must be a positive integer, got {checkpoint_every!r}")
+    min_lr = lr * 1e-6 if min_lr is None else min_lr
+    opt, opt_name = _optimizer(optimizer, lr, clip)
+    plants, axes, n = problem.samples("train")
+    lg = jax.jit(make_loss_and_grad(problem, axes, n))
+    loss_only = make_loss(problem, axes)
+    n_tasks = len(problem.tasks)
+    nc = len(problem.constraints)
+
+    if opt_name == "lbfgs":
+        def _step(x, s, loss, grad, plants, lam):
+            vf = lambda z: loss_only(z, plants, lam, mu)[0]  # noqa: E731
+            u, s = opt.update(grad, s, x, value=loss, grad=grad, value_fn=vf)
+            return optax.apply_updates(x, u), s
+    else:
+        def _step(x, s, loss, grad, plants, lam):
+            u, s = opt.update(grad, s, x)
+            return optax.apply_updates(x, u), s
+    step = jax.jit(_step)
+
+    path = None if checkpoint_dir is None else os.path.join(os.fspath(checkpoint_dir), CHECKPOINT)
+    if path is not None:
+        os.makedirs(checkpoint_dir, exist_ok=True)
+    x0 = _params.init_params(problem.free, problem.gains)
+    if path is not None and resume and os.path.exists(path):
+        st = load_state(path)
+    else:
+        st = dict(it=0, x=x0, opt=opt.init(x0), acc=None, lr=float(lr), lam=jnp.zeros(nc), best=np.inf,
+                  best_x=x0, stale=0, nbad0=None, history=[], messages=[], rollouts=0, done=False,
+                  wall=0.0)
+    t_start = time.perf_counter() - st["wall"]
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=iters, initial=st["it"], desc=problem.name or "tune")
+    while st["it"] < iters and not st["done"]:
+        k = st["it"]
+        if resample:
+            plants, _, _ = problem.samples("train", key=jax.random.fold_in(jax.random.key(problem.key_train), k))
+        x = st["x"]
+        loss, parts, grad, nbad = lg(x, plants, st["lam"], mu)
+        st["rollouts"] += n * n_tasks
+        loss_f = float(loss)
+        gnorm = float(_norm(grad))
+        nbad = int(nbad)
+        finite = bool(np.isfinite(loss_f) and np.isfinite(gnorm))
+        if st["nbad0"] is None:
+            if not finite:
+                raise ValueError("gains: the initial gains give a non-finite loss")
+            st["nbad0"] = nbad
+        reason = None
+        if not finite:
+            reason = "non-finite loss or gradient"
+        elif nbad > st["nbad0"]:
+            reason = f"{nbad} of {n} training samples diverged (start: {st['nbad0']})"
+        elif np.isfinite(st["best"]) and loss_f > max_increase * max(st["best"], 1e-300):
+            reason = f"loss {loss_f:.4g} > {max_increase} x best {st['best']:.4g}"
+        accepted = reason is None
+        st["history"].append(dict(
+            iteration=k, loss=loss_f, objective=float(parts["objective"]), goals=_floats(parts["goals"]),
+            constraints=_floats(parts["constraints"]), grad_norm=gnorm, lr=st["lr"], accepted=accepted,
+            n_diverged=nbad, gains=_gains_lists(_params.to_gains(problem.free, problem.gains, x)),
+            wall=time.perf_counter() - t_start))
+        if not accepted:
+            st["lr"] = st["lr"] / 2.0
+            st["messages"].append(f"iteration {k}: step rejected ({reason}); learning rate halved to {st['lr']:.3g}")
+            if st["acc"] is None:
+                st["x"], st["opt"] = x0, opt.init(x0)
+            else:
+                st["x"], st["opt"] = st["acc"]
+            st["opt"] = _set_lr(st["opt"], st["lr"]) if opt_name != "lbfgs" else opt.init(st["x"])
+            if st["lr"] < min_lr:
+                st["messages"].append(f"stopped: learning rate below {min_lr:.3g} after repeated rejections")
+                st["done"] = True
+        else:
+            st["acc"] = (x, st["opt"])
+            improved = loss_f < st["best"] - tol * abs(st["best"]) if np.isfinite(st["best"]) else True
+            if loss_f < st["best"]:
+                st["best"], st["best_x"] = loss_f, x
+            st["stale"] = 0 if improved else st["stale"] + 1
+            if patience is not None and st["stale"] >= patience:
+                st["messages"].append(f"stopped: plateau ({patience} iterations without relative improvement {tol:g})")
+                st["done"] = True
+            if nc and (k + 1) % al_every == 0:
+                c = jnp.asarray([parts["constraints"][cn.name] for cn in problem.constraints])
+                st["lam"] = jax.nn.relu(st["lam"] + mu * c)
+                st["best"] = np.inf  # the loss changed with λ
+            if not st["done"]:
+                st["x"], st["opt"] = step(x, st["opt"], loss, grad, plants, st["lam"])
+        st["it"] = k + 1
+        st["wall"] = time.perf_counter() - t_start
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss_f:.4g}")
+        if path is not None and checkpoint_every is not None and st["it"] % checkpoint_every == 0:
+            save_state(path, st)
+    if bar is not None:
+        bar.close()
+    if path is not None:
+        save_state(path, st)
+    x_final = st["best_x"] if (not resample and not nc) else (st["acc"][0] if st["acc"] is not None else x0)
+    tuned = _params.to_gains(problem.free, problem.gains, x_final)
+    if not any(h["accepted"] for h in st["history"][-1:]) and st["messages"]:
+        pass
+    res = Result(
+        problem=problem.describe(), gains_initial=problem.gains, gains=tuned, history=st["history"],
+        messages=list(st["messages"]), multipliers=np.asarray(st["lam"]).tolist(),
+        solver=dict(optimizer=opt_name, iters=iters, iterations_run=st["it"], lr=lr, clip=clip,
+                    resample=resample, mu=mu, al_every=al_every, rollouts=st["rollouts"],
+                    wall_s=st["wall"]),
+        versions=versions(), seeds=dict(key_train=problem.key_train, key_heldout=problem.key_heldout))
+    if evaluate:
+        from tuning.evaluate import evaluate as _evaluate
+        res = res.replace(verification=_evaluate(problem, tuned, baseline=problem.gains))
+    return res
