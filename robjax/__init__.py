@@ -4,7 +4,8 @@
 ``dynamics`` (one API for every plant), ``plants`` (the seeds' robots), ``actuators``
 (DC motor), ``integrators`` (Euler, RK4), ``trajectory``, ``lie``, ``linalg``, ``control``
 (control laws under one protocol, one gains family), ``simulate`` (lax.scan rollouts),
-``uncertainty``, ``metrics``, ``design`` (analytic designs and verification) and ``mjx``
+``uncertainty``, ``metrics``, ``design`` (analytic designs and verification), ``sharding``
+(the sample axis over many devices) and ``mjx``
 (MuJoCo MJX backend, imported on first use so that ``import robjax`` stays light).
 """
 import importlib as _importlib
@@ -13,7 +14,7 @@ __version__ = "0.1.0"
 
 _SUBMODULES = (
     "actuators", "control", "design", "dynamics", "integrators", "lie", "linalg", "metrics",
-    "mjx", "plants", "simulate", "trajectory", "uncertainty",
+    "mjx", "plants", "sharding", "simulate", "trajectory", "uncertainty",
 )
 __all__ = list(_SUBMODULES)
 

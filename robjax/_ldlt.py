@@ -22,10 +22,9 @@ from robjax import _scalar as s
 MAX_UNROLLED = 7
 
 
-def ldlt_solve_scalars(M, b):
-    """x with M x = b, M given as nested lists of scalars (its lower triangle is read) and b
-    as a list; returns a list of scalars."""
-    n = len(b)
+def ldlt_factor_scalars(M):
+    """(L, D^-1) of M = L D L^T (unit lower L), M as nested lists (lower triangle read)."""
+    n = len(M)
     L = [[0.0] * n for _ in range(n)]
     LD = [[0.0] * n for _ in range(n)]  # L_jk D_k
     Dinv = [None] * n
@@ -36,6 +35,12 @@ def ldlt_solve_scalars(M, b):
             num = s.sub(M[i][j], s.add(*(s.mul(L[i][k], LD[j][k]) for k in range(j))))
             L[i][j] = s.mul(num, Dinv[j])
             LD[i][j] = s.mul(L[i][j], dj)
+    return L, Dinv
+
+
+def ldlt_solve_factored(L, Dinv, b):
+    """x with L D L^T x = b from :func:`ldlt_factor_scalars` (b a list of scalars)."""
+    n = len(b)
     y = []
     for i in range(n):
         y.append(s.sub(b[i], s.add(*(s.mul(L[i][k], y[k]) for k in range(i)))))
@@ -44,6 +49,12 @@ def ldlt_solve_scalars(M, b):
     for i in reversed(range(n)):
         x[i] = s.sub(z[i], s.add(*(s.mul(L[k][i], x[k]) for k in range(i + 1, n))))
     return x
+
+
+def ldlt_solve_scalars(M, b):
+    """x with M x = b, M given as nested lists of scalars (its lower triangle is read) and b
+    as a list; returns a list of scalars."""
+    return ldlt_solve_factored(*ldlt_factor_scalars(M), b)
 
 
 def solve_spd(M, b):

@@ -99,11 +99,7 @@ def forward_dynamics(plant, q, qd, tau):
     unrolled CRBA + RNEA + LDL^T on the fast path (module docstring)."""
     q, qd, tau = _v(plant, "q", q), _v(plant, "qd", qd), _v(plant, "tau", tau)
     if _chain(plant):
-        M, n_rigid = _unrolled.mass_matrix_and_bias(plant, q, qd)
-        rhs = tau - plant.friction(qd)
-        b = [rhs[i] - n_i for i, n_i in enumerate(n_rigid)]
-        x = _ldlt.ldlt_solve_scalars(M, b)
-        return _unrolled.pack(x, jnp.result_type(q, qd, tau, plant.mass), by_column=False)
+        return _unrolled.forward_dynamics(plant, q, qd, tau)
     M = plant.mass_matrix(q)
     rhs = tau - plant.rigid_inverse_dynamics(q, qd, jnp.zeros_like(qd)) - plant.friction(qd)
     if _FAST[0] and plant.dof <= _ldlt.MAX_UNROLLED:

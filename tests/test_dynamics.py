@@ -331,3 +331,26 @@ def test_triangle_inequality_report():
     assert triangle_inequality_violations(plants.planar(3)) == []
     # Armstrong's 1986 link-3 inertia (0.066, 0.086, 0.0125) violates it: reported, not rejected.
     assert triangle_inequality_violations(plants.puma560()) == [2]
+
+
+def test_triangle_inequality_violation_warns_naming_the_link(monkeypatch):
+    from robjax import _checks
+    from robjax.plants import _puma560
+
+    monkeypatch.setattr(_puma560, "_SHOWN", set())  # the Puma's warning is shown once per process
+    with pytest.warns(UserWarning, match=r"inertia\[2\] \(link 2, 0-based\) violates the triangle") as rec:
+        plants.puma560()
+    assert not any("link 0" in str(w.message) for w in rec)  # link 1's massless lumped inertia
+    bad = [[1.0, 1.0, 1.0, 0, 0, 0], [0.01, 0.01, 0.1, 0, 0, 0]]
+    kw = dict(a=[1.0, 1.0], d=[0.0, 0.0], alpha=[0.0, 0.0], mass=[1.0, 1.0],
+              com=[[0, 0, 0], [0, 0, 0]])
+    with pytest.warns(UserWarning, match=r"link 1, 0-based"):
+        plants.serial_chain(inertia=bad, **kw)
+    I = np.diag([0.01, 0.01, 0.1])
+    with pytest.raises(ValueError, match="triangle inequality"):
+        _checks.require_inertia("I", I, triangle=True)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _checks.require_inertia("I", I[None], triangle=False, mass=[0.0])  # massless: exempt
+        _checks.require_inertia("I", np.diag([0.05, 0.06, 0.1]), triangle=True)  # satisfied

@@ -90,16 +90,23 @@ def test_values_match_reference(name):
     _close(fast_t, ref, "traced plant")
 
 
+GRAD_FUNCS = ("mass_matrix", "inverse_dynamics", "forward_dynamics")  # CRBA, RNEA, both + LDL^T
+
+
 def _grads(plant, q, qd, qdd):
-    """Reverse-mode gradients of a scalar of each function w.r.t. plant, q, qd, qdd."""
+    """Reverse-mode gradients of a scalar of each function w.r.t. plant, q, qd, qdd
+    (gravity and bias are inverse_dynamics with zero arguments: same code)."""
     def loss(fn):
         return lambda p, *x: jnp.sum(jnp.sin(getattr(dyn, fn)(p, *_args(fn, *x))))
 
     out = {}
-    for fn in FUNCS:
+    for fn in GRAD_FUNCS:
         gp, *gx = jax.grad(loss(fn), argnums=(0, 1, 2, 3))(plant, q, qd, qdd)
         if hasattr(gp, "base"):  # see test_base_rotation_tangent
-            gp = dataclasses.replace(gp, base=jnp.zeros_like(gp.base))
+            # inertias are symmetric: only the symmetric part of their gradient is defined
+            sym = lambda G: 0.5 * (G + jnp.swapaxes(G, -1, -2))  # noqa: E731
+            gp = dataclasses.replace(gp, base=jnp.zeros_like(gp.base), inertia=sym(gp.inertia),
+                                     payload_inertia=sym(gp.payload_inertia))
         out[fn] = (gp, *gx)
     return out
 
@@ -112,7 +119,7 @@ def test_gradients_match_reference(name):
     fast = jax.jit(_grads)(plant, q, qd, qdd)
     with dyn.fast_path(False):
         ref = jax.jit(_grads)(plant, q, qd, qdd)
-    for fn in FUNCS:
+    for fn in GRAD_FUNCS:
         leaves_f, leaves_r = jax.tree.leaves(fast[fn]), jax.tree.leaves(ref[fn])
         _close(dict(enumerate(leaves_f)), dict(enumerate(leaves_r)), fn)
 

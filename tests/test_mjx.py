@@ -206,3 +206,36 @@ def test_rejects_bad_input():
     with pytest.raises(TypeError):
         rmjx.simulate_mjx(planar(2), PD(), PDGains(1.0, 1.0), _reference(2), (jnp.zeros(2),) * 2,
                           dt=1e-3, steps=2)
+
+
+# ------------------------------------------------- simulate_mjx: entry checks and divergence
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(reference=lambda t: (jnp.zeros(3), jnp.zeros(2), jnp.zeros(2))), "reference output q_d"),
+    (dict(reference=jnp.zeros(2)), "reference must be a callable"),
+    (dict(gains=PDGains(jnp.nan, 1.0)), r"gains\.kp must be finite"),
+    (dict(gains=(1.0, 1.0)), "PDGains"),
+    (dict(duration=0.01), "not both"),
+    (dict(state_bound=-1.0), "state_bound"),
+    (dict(torque_limit=0.0), "torque_limit"),
+])
+def test_simulate_mjx_rejects_bad_input_naming_the_argument(kwargs, match):
+    plant = rmjx.load_model("planar2")
+    args = dict(gains=PDGains(1.0, 1.0), reference=_reference(2))
+    args.update({k: kwargs.pop(k) for k in list(kwargs) if k in args})
+    with pytest.raises(ValueError, match=match):
+        rmjx.simulate_mjx(plant, PD(), args["gains"], args["reference"], (jnp.zeros(2),) * 2,
+                          dt=1e-3, steps=2, **kwargs)
+
+
+def test_simulate_mjx_flags_divergence_and_broadcasts_a_scalar_reference():
+    """A stiff PD with a coarse step diverges: flagged, held finite, warned; the scalar
+    reference is recorded (T, n)."""
+    from robjax import trajectory
+
+    plant = rmjx.mjx_plant(planar(2))
+    with pytest.warns(RuntimeWarning, match="simulate_mjx: the rollout diverged"):
+        tr = rmjx.simulate_mjx_jit(plant, PD(), PDGains(1e6, 10.0), trajectory.step(0.3),
+                                   (jnp.zeros(2),) * 2, dt=1e-2, steps=10)
+    assert bool(tr.diverged)
+    assert tr.q_ref.shape == tr.q.shape == (10, 2)
+    assert np.all(np.isfinite(tr.q)) and np.abs(tr.q).max() <= 1e6

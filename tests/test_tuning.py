@@ -1,5 +1,9 @@
-"""tuning: LQ check against design.lqr, return to a known optimum, bitwise resume, safe
-steps, ValueErrors, baselines under a budget, MJX vs analytic, Result round trip, FD grads."""
+"""tuning: default (analytic) gains, LQ check against design.lqr, return to a known optimum,
+bitwise resume, safe steps, ValueErrors, baselines under a budget and the held-out
+comparison, robust MJX vs analytic, Result round trip, FD grads.
+
+Speed: the module-scoped ``small`` problem is shared, and tune() / the baselines cache their
+compiled functions per problem object, so its many tune calls compile the gradient once."""
 import json
 
 import jax
@@ -10,21 +14,18 @@ import pytest
 import tuning
 from robjax import uncertainty as unc
 from robjax.control import PD, PDGains
-from robjax.design import linearize, lqr
+from robjax.design import computed_torque_gains, linearize, lqr, pd_gains, pid_gains
 from robjax.plants import single_joint
 from robjax.simulate import simulate
 from robjax.trajectory import quintic, setpoint
 from tuning import goals, params, risk
-from tuning.objective import make_loss, make_loss_and_grad
+from tuning.objective import make_loss
+from tuning.solver import _compiled_loss_and_grad
 
 
 def _design_pd(M, b, zeta, wn):
-    """robjax.design.pd_gains read by name (kp/kd once the lower-case family lands)."""
-    from robjax.design import pd_gains
     d = pd_gains(M, b, zeta, wn)
-    kp = d.kp if hasattr(d, "kp") else d.KP
-    kd = d.kd if hasattr(d, "kd") else d.KD
-    return PDGains(jnp.atleast_1d(kp), jnp.atleast_1d(kd))
+    return PDGains(jnp.atleast_1d(d.kp), jnp.atleast_1d(d.kd))
 
 
 @pytest.fixture(scope="module")
@@ -37,6 +38,46 @@ def small():
                           tasks=task, dt=0.01, steps=100, uncertainty=spec, n_train=6, n_heldout=8,
                           goals=[goals.tracking("rms"), goals.effort(weight=1e-5)],
                           risk=risk.cvar(0.5), name="small")
+
+
+# ----------------------------------------------------------------------------- default gains
+def test_default_gains_are_the_analytic_design():
+    """Problem(gains=None): the rule of tuning.defaults (ζ = 1, ω_n = 5 on the nominal model's
+    diagonal inertia at the first task's start; ch. 6 textbook values for robust / adaptive IDC)."""
+    from robjax import dynamics as dyn
+    from robjax.control import PID, ComputedTorque, PDFeedforward, PDGravity, PIDGains
+    from robjax.control.adaptive import AdaptiveGains, adaptive_inverse_dynamics
+    from robjax.control.robust import RobustGains, robust_inverse_dynamics
+    from robjax.plants import planar
+
+    plant, model = planar(2), planar(2, masses=[1.3, 1.3])
+    q0 = jnp.array([0.2, -0.4])
+    task = tuning.Task(setpoint(q0), (q0, jnp.zeros(2)))
+    mk = lambda law: tuning.Problem(plant=plant, law=law, tasks=task, dt=0.01, steps=5,  # noqa: E731
+                                    goals=[goals.tracking("rms")]).gains
+    Mii = jnp.diag(dyn.mass_matrix(model, q0))
+    ct = computed_torque_gains(1.0, 5.0, 2)
+    g = mk(ComputedTorque(model))
+    np.testing.assert_allclose(g.kp, ct.kp) and np.testing.assert_allclose(g.kd, ct.kd)
+    for law in (PDGravity(model), PDFeedforward(model)):
+        g = mk(law)
+        np.testing.assert_allclose(g.kp, Mii * 25.0, rtol=1e-12)
+        np.testing.assert_allclose(g.kd, Mii * 10.0, rtol=1e-12)
+    g = mk(PD())  # no model: the plant itself is the nominal model
+    np.testing.assert_allclose(g.kp, jnp.diag(dyn.mass_matrix(plant, q0)) * 25.0, rtol=1e-12)
+    g = mk(PID())
+    ref = pid_gains(jnp.diag(dyn.mass_matrix(plant, q0)), 0.0, jnp.array([-5.0, -5.0, -5.0]))
+    assert type(g) is PIDGains
+    for a, b in ((g.kp, ref.kp), (g.ki, ref.ki), (g.kd, ref.kd)):
+        np.testing.assert_allclose(a, b, rtol=1e-12)
+    g = mk(robust_inverse_dynamics(model))
+    assert type(g) is RobustGains and float(g.rho) == 10.0 and float(g.epsilon) == 0.002
+    np.testing.assert_allclose(g.kp, [25.0, 25.0]) and np.testing.assert_allclose(g.kd, [10.0, 10.0])
+    g = mk(adaptive_inverse_dynamics(model, 0.01))
+    assert type(g) is AdaptiveGains
+    np.testing.assert_allclose(g.gamma, np.full(dyn.inertial_parameters(model).shape, 0.05))
+    with pytest.raises(ValueError, match="gains"):
+        mk(tuning.goals)  # not a control law
 
 
 # ----------------------------------------------------------------------------- LQ check
@@ -79,7 +120,7 @@ def test_nominal_returns_to_known_design():
 # ----------------------------------------------------------------------------- gradients
 def test_gradient_matches_finite_differences(small):
     plants, axes, n = small.samples("train")
-    lg = jax.jit(make_loss_and_grad(small, axes, n))
+    lg = _compiled_loss_and_grad(small, axes, n)  # the executable tune() reuses on `small`
     lo = jax.jit(make_loss(small, axes))
     x = params.init_params(small.free, small.gains)
     lam = jnp.zeros(0)
@@ -185,11 +226,23 @@ def test_baselines_run_under_budget(small, name):
     assert res.solver["rollouts"] <= budget
     assert res.history[-1]["loss"] <= res.history[0]["loss"] + 1e-12
     assert all(np.all(np.asarray(v) > 0) for v in jax.tree.leaves(res.gains))
+    assert res.solver["compile_s"] >= 0 and "x" in res.history[-1]
+    # the fair comparison: every incumbent scored on the held-out soft objective
+    curve = tuning.baselines.heldout_curve(small, res)
+    assert len(curve["objective"]) == len(res.history) and np.all(np.isfinite(curve["objective"]))
+    assert tuning.baselines.reach(curve, np.inf) == (curve["rollouts"][0], curve["wall"][0])
+    assert tuning.baselines.reach(curve, -1.0) == (None, None)
 
 
 # ----------------------------------------------------------------------------- verification + IO
 def test_evaluate_and_result_roundtrip(small, tmp_path):
     res = tuning.tune(small, iters=15, lr=0.05, evaluate=True)
+    assert res.solver["compile_s"] >= 0.0  # reported apart from the iterations' wall time
+    curve = tuning.baselines.heldout_curve(small, res)  # a gradient run's iterates, rebuilt from gains
+    np.testing.assert_allclose(curve["objective"][0],
+                               tuning.evaluate(small, small.gains)["tuned"]["goals"]["rms"]["risk"]
+                               + 1e-5 * tuning.evaluate(small, small.gains)["tuned"]["goals"]["effort"]["risk"],
+                               rtol=1e-9)
     v = res.verification
     assert v["tuned"]["stable_fraction"] == 1.0 and v["tuned"]["linear_stable_fraction"] == 1.0
     assert v["tuned"]["goals"]["rms"]["cvar90"] < v["baseline"]["goals"]["rms"]["cvar90"]
@@ -212,17 +265,41 @@ def test_evaluate_and_result_roundtrip(small, tmp_path):
 
 
 # ----------------------------------------------------------------------------- MJX backend
-def test_mjx_backend_reaches_analytic_gains():
+def test_mjx_robust_backend_reaches_analytic_gains_and_metrics():
+    """The same robust problem (CVaR of ISE + effort over lognormal mass/inertia samples,
+    robjax.mjx.scale_masses + batch_plant; the analytic twin scales M and m by the same
+    factors) tuned through simulate_mjx and through simulate: the same gains and held-out
+    metrics to optimiser tolerance.  (One MJX compile for the gradient, one for held-out.)"""
+    import dataclasses
+
     from robjax import mjx as rmjx
 
     analytic = single_joint(M=0.5, b=0.1, g=0.0)
+    mplant = rmjx.mjx_plant(analytic)
+    nbody, link = int(mplant.model.nbody), rmjx.body_id(mplant, "link1")
+
+    def unc_mjx(plant, key, n):
+        return rmjx.batch_plant(plant, rmjx.scale_masses(plant, key, n, 0.1))
+
+    def unc_analytic(plant, key, n):
+        s = jnp.exp(0.1 * jax.random.normal(key, (n, nbody), jnp.asarray(plant.M).dtype))[:, link]
+        return jax.vmap(lambda si: dataclasses.replace(plant, M=plant.M * si, m=plant.m * si))(s), 0
+
     task = tuning.Task(quintic(jnp.zeros(1), jnp.ones(1), 0.4), (jnp.zeros(1), jnp.zeros(1)))
     common = dict(law=PD(), gains=PDGains(jnp.array([10.0]), jnp.array([2.0])), tasks=task, dt=0.01,
-                  steps=60, sim=dict(integrator="euler"),
+                  steps=60, sim=dict(integrator="euler"), n_train=4, n_heldout=6, risk=risk.cvar(0.5),
                   goals=[goals.tracking("ise"), goals.effort(weight=1e-4)])
-    pa = tuning.Problem(plant=analytic, **common)
-    pm = tuning.Problem(plant=rmjx.mjx_plant(analytic), backend="mjx", **common)
+    pa = tuning.Problem(plant=analytic, uncertainty=unc_analytic, **common)
+    pm = tuning.Problem(plant=mplant, backend="mjx", uncertainty=unc_mjx, **common)
     ra = tuning.tune(pa, optimizer="lbfgs", iters=20, patience=3, tol=1e-12)
     rm = tuning.tune(pm, optimizer="lbfgs", iters=20, patience=3, tol=1e-12)
+    assert ra.history[-1]["loss"] < 0.9 * ra.history[0]["loss"]
     for a, b in zip(jax.tree.leaves(ra.gains), jax.tree.leaves(rm.gains)):
         np.testing.assert_allclose(a, b, rtol=1e-3)
+    from tuning.evaluate import gains_metrics
+    ha = gains_metrics(pa, ra.gains)
+    hm = gains_metrics(pm, rm.gains)
+    assert ha["stable_fraction"] == hm["stable_fraction"] == 1.0
+    for name in ("ise", "effort"):
+        for k in ("mean", "cvar90", "worst"):
+            np.testing.assert_allclose(hm["goals"][name][k], ha["goals"][name][k], rtol=2e-3)

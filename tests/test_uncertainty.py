@@ -64,15 +64,59 @@ def test_bounds_and_means():
 
 def test_normal_additive_and_shared_keep_validity():
     p = single_joint()
-    spec = U.Spec((U.scale("M", 1.0, 2.0, "normal"), U.add("b", 0.0, 1.0, "normal"),
+    spec = U.Spec((U.scale("M", 1.0, 0.2, "normal"), U.add("b", 0.0, 0.02, "normal"),
                    U.add("m", 0.5, 0.1, "normal", shared=True)))
     b = U.sample(p, spec, KEY, 5000)
-    assert float(b.M.min()) > 0  # floored at 1e-3 of the nominal (M must stay positive)
-    assert float(b.b.min()) == 0.0  # clipped: friction stays non-negative
+    # normal draws are conditioned on x >= mean - 4 std: factors >= 0.2, friction >= 0.02
+    assert float(b.M.min()) >= 0.2 * 0.5 - 1e-15
+    assert float(b.b.min()) >= 0.1 - 0.08 - 1e-15
+    np.testing.assert_allclose(float(jnp.mean(b.M)), 0.5, atol=0.01)
     np.testing.assert_allclose(float(jnp.mean(b.m)), 1.5, atol=0.01)
     np.testing.assert_allclose(float(jnp.std(b.m)), 0.1, rtol=0.05)
     pl = U.sample(_plant(), U.Spec((U.scale("mass", 0.5, 1.5, shared=True),)), KEY, 100)
     np.testing.assert_allclose(pl.mass[:, 0], pl.mass[:, 1])  # one factor for all links
+
+
+def test_specs_that_leave_the_physical_domain_are_refused():
+    # a normal scale whose mean - 4 std <= 0 would give masses 0 (singular M, NaN rollouts)
+    with pytest.raises(ValueError, match=r"mass: scale\('mass'.*'normal'.*factor <= 0.*log_uniform"):
+        U.scale("mass", 1.0, 0.3, "normal")
+    with pytest.raises(ValueError, match=r"M: .*'normal'"):
+        U.scale("M", 1.0, 2.0, "normal")
+    with pytest.raises(ValueError, match=r"payload_mass: set\('payload_mass'.*'uniform'.*negative"):
+        U.set_uniform("payload_mass", -1.0, 2.0)
+    with pytest.raises(ValueError, match="mass.*factor <= 0"):
+        U.scale("mass", 0.0, 2.0)  # a zero mass that is not nominally zero
+    with pytest.raises(ValueError, match="negative factor"):
+        U.scale("viscous", -0.5, 2.0)
+    with pytest.raises(ValueError, match="M must be positive|M.*<= 0"):
+        U.set_value("M", 0.0, 1.0)
+    with pytest.raises(ValueError, match=r"b: add\('b'.*'normal'.*negative"):
+        U.sample(single_joint(), U.Spec((U.add("b", 0.0, 1.0, "normal"),)), KEY, 2)
+    with pytest.raises(ValueError, match="viscous.*negative"):
+        U.sample(_plant(), U.Spec((U.add("viscous", -0.5, 0.0),)), KEY, 2)
+    with pytest.raises(ValueError, match="coulomb.*Tc\+ >= 0 >= Tc-"):
+        U.sample(_plant(), U.Spec((U.set_uniform("coulomb", 0.1, 0.2),)), KEY, 2)
+    # per-column Coulomb ranges are fine
+    c = U.sample(_plant(), U.Spec((U.set_uniform("coulomb", [0.0, -0.2], [0.2, 0.0]),)), KEY, 50).coulomb
+    assert np.all(np.asarray(c)[..., 0] >= 0) and np.all(np.asarray(c)[..., 1] <= 0)
+
+
+def test_truncated_normal_is_an_explicit_opt_in_and_masses_never_vanish():
+    p = _plant()
+    spec = U.Spec((U.scale("mass", 1.0, 0.5, "normal", truncate_below=0.2),))
+    b = U.sample(p, spec, KEY, 20000)
+    f = np.asarray(b.mass / p.mass)
+    assert f.min() >= 0.2 and np.all(np.asarray(b.mass) > 0)
+    with pytest.raises(ValueError, match="factor <= 0"):
+        U.scale("mass", 1.0, 0.5, "normal", truncate_below=0.0)
+    with pytest.raises(ValueError, match="truncate_below applies to distribution='normal'"):
+        U.scale("mass", 0.5, 1.5, truncate_below=0.2)
+    # a masslesss link stays massless, a massive one never reaches 0
+    nominal = dataclasses.replace(p, mass=jnp.array([0.0, 1.0]))
+    bm = U.sample(nominal, U.Spec((U.scale("mass", 1.0, 0.2, "normal"),)), KEY, 20000).mass
+    assert np.all(np.asarray(bm[:, 0]) == 0) and float(bm[:, 1].min()) >= 0.2 - 1e-15
+    assert not hasattr(U, "_OPS")
 
 
 def test_noise_levels_alongside():

@@ -1,6 +1,7 @@
 """Gradient-based robust gain tuning through batched closed-loop rollouts.
 
 * :class:`Problem`, :class:`Task` (:mod:`tuning.problem`) - what is tuned, on what, for what
+* :mod:`tuning.defaults` - the analytic initial gains used when ``Problem(gains=None)``
 * :mod:`tuning.params` - free mask and transforms over a gains pytree (fixed / positive /
   box; shared / per-joint / full)
 * :mod:`tuning.goals` - the goal library; :mod:`tuning.risk` - aggregates over samples
@@ -10,7 +11,7 @@
 * :mod:`tuning.baselines` - CMA-ES, random search, Optuna under the same rollout budget
 * :class:`Result`, :func:`load` (:mod:`tuning.result`); :mod:`tuning.plots`
 """
-from tuning import baselines, goals, params, plots, risk
+from tuning import baselines, defaults, goals, params, plots, risk
 from tuning.evaluate import evaluate
 from tuning.goals import Constraint, Goal
 from tuning.params import Param
@@ -19,4 +20,4 @@ from tuning.result import Result, load
 from tuning.solver import tune
 
 __all__ = ["Problem", "Task", "tune", "evaluate", "Result", "load", "goals", "risk", "params",
-           "baselines", "plots", "Goal", "Constraint", "Param"]
+           "baselines", "defaults", "plots", "Goal", "Constraint", "Param"]

@@ -43,7 +43,13 @@ def gains_metrics(problem, gains, plants=None, axes=None, n=None):
         k = list(prob.all_goals).index(c.goal)
         val = float(prob.risk_of(c)(clean[:, k]) - c.upper)
         out.setdefault("constraints", {})[c.name] = dict(value=val, met=bool(val <= 1e-9))
-    # linearised stability of every held-out sample and nominal poles
+    # linearised stability of every held-out sample and nominal poles (analytic backend:
+    # MJX has no cheap closed-loop Jacobian here, and compiling one on CPU costs minutes)
+    if prob.backend == "mjx":
+        out["linear_stable_fraction"] = None
+        out["nominal_poles"] = None
+        out["linear_error"] = "skipped for backend='mjx' (evaluate the analytic twin for poles)"
+        return out
     try:
         if axes is None:
             lin = _poles(prob, plants, gains)[None]

@@ -73,13 +73,21 @@ def _is_param(x):
     return isinstance(x, Param)
 
 
+def _all_zero(g):
+    try:
+        return bool(np.all(np.asarray(g) == 0))
+    except Exception:  # noqa: BLE001 - a tracer: not a concrete zero
+        return False
+
+
 def resolve(free, gains):
-    """A list of Params, one per gains leaf (``free`` None = every leaf positive per joint;
+    """A list of Params, one per gains leaf (``free`` None = every leaf positive per joint,
+    except a leaf that is identically zero - e.g. PID's anti-windup K_b = 0 - which stays fixed;
     one Param = that Param for every leaf; else a pytree of Params shaped like ``gains``).
     Raises ValueError naming ``free`` when the structures differ."""
     leaves, treedef = jax.tree.flatten(gains)
     if free is None:
-        return [Param() for _ in leaves]
+        return [Param("fixed") if _all_zero(g) else Param() for g in leaves]
     if _is_param(free):
         return [free for _ in leaves]
     p_leaves, p_def = jax.tree.flatten(free, is_leaf=_is_param)

@@ -50,11 +50,14 @@ class Problem:
 
     plant: nominal true plant (analytic pytree, or an MjxPlant with ``backend="mjx"``).
     law: control law (it carries its own, possibly wrong, model).
-    gains: initial gains pytree (e.g. an analytic design).
+    gains: initial gains pytree; None (the default) = the law's analytic design at the first
+      task's start, :func:`tuning.defaults.initial_gains` (computed torque / PD / PD+gravity /
+      PD+FF: pole placement ζ = 1, ω_n = 5 rad/s on the nominal model's diagonal inertia; PID:
+      triple pole at −ω_n; robust / adaptive IDC: the Taghirad ch. 6 textbook values).
     tasks: a :class:`Task` or a sequence of them (same pytree structure; stacked and vmapped).
     dt, steps: integration step (s) and number of control periods (static).
     goals: soft :class:`~tuning.goals.Goal` s; constraints: hard :class:`~tuning.goals.Constraint` s.
-    free: :mod:`tuning.params` mask (None = every leaf positive per joint).
+    free: :mod:`tuning.params` mask (None = every leaf positive per joint; an all-zero leaf fixed).
     sim: extra options of the simulator (integrator, torque_limit, control_every, ...).
     uncertainty: None (nominal only), a robjax.uncertainty.Spec, or a callable
       ``(plant, key, n) -> (batched plant, in_axes)`` (e.g. MJX ``batch_plant``).
@@ -88,10 +91,10 @@ class Problem:
         unknown = [k for k in kwargs if k not in _FIELDS]
         if unknown:
             raise ValueError(f"{unknown[0]}: unknown Problem field (valid: {', '.join(_FIELDS)})")
-        for req in ("plant", "law", "gains", "tasks", "dt", "steps", "goals"):
+        for req in ("plant", "law", "tasks", "dt", "steps", "goals"):
             if req not in kwargs:
                 raise ValueError(f"{req}: required Problem field missing")
-        d = dict(constraints=(), free=None, backend="analytic", sim={}, uncertainty=None,
+        d = dict(gains=None, constraints=(), free=None, backend="analytic", sim={}, uncertainty=None,
                  n_train=1, n_heldout=1, key_train=0, key_heldout=1, risk=_risk.mean, q_eq=None,
                  divergence_bound=10.0, name="")
         d.update(kwargs)
@@ -103,6 +106,11 @@ class Problem:
             tasks = (tasks,)
         d["tasks"] = tuple(Task(*t) for t in tasks) if isinstance(tasks, (list, tuple)) else tasks
         d["sim"] = dict(d["sim"])
+        if d["gains"] is None:
+            from tuning.defaults import initial_gains
+            if not d["tasks"] or not isinstance(d["tasks"], tuple):
+                raise ValueError("tasks: give a Task or a non-empty sequence of Tasks")
+            d["gains"] = initial_gains(d["plant"], d["law"], d["tasks"][0].x0[0])
         for k, v in d.items():
             object.__setattr__(self, k, v)
         self._validate()

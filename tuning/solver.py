@@ -85,6 +85,33 @@ def _gains_lists(gains):
     return [np.asarray(g, dtype=float).tolist() for g in jax.tree.leaves(gains)]
 
 
+_LG_CACHE: dict = {}
+
+
+def _compiled_loss_and_grad(problem, axes, n):
+    """jit(make_loss_and_grad) shared by every ``tune`` call on the same problem object
+    (so a resumed run, or a second learning rate, reuses the compiled executable)."""
+    key = (id(problem), repr(axes), n)
+    hit = _LG_CACHE.get(key)
+    if hit is None or hit[0] is not problem:
+        hit = (problem, jax.jit(make_loss_and_grad(problem, axes, n)))
+        _LG_CACHE[key] = hit
+    return hit[1]
+
+
+def _compile_cached(problem, fn, args):
+    """AOT-compiled ``fn`` for these argument shapes, kept with the problem's entry."""
+    sig = repr(jax.tree.map(lambda a: (jnp.shape(a), jnp.result_type(a)), args))
+    for key, hit in _LG_CACHE.items():
+        if hit[0] is problem and hit[1] is fn:
+            comp = hit[2] if len(hit) > 2 else {}
+            if sig not in comp:
+                comp[sig] = fn.lower(*args).compile()
+                _LG_CACHE[key] = (hit[0], hit[1], comp)
+            return comp[sig]
+    return fn.lower(*args).compile()
+
+
 def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip: float | None = 10.0,
          x64: bool | None = None, resample: bool = False, patience: int | None = None, tol: float = 1e-6,
          checkpoint_dir=None, checkpoint_every: int | None = None, resume: bool = True,
@@ -120,7 +147,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
     min_lr = lr * 1e-6 if min_lr is None else min_lr
     opt, opt_name = _optimizer(optimizer, lr, clip)
     plants, axes, n = problem.samples("train")
-    lg = jax.jit(make_loss_and_grad(problem, axes, n))
+    lg = _compiled_loss_and_grad(problem, axes, n)
     loss_only = make_loss(problem, axes)
     n_tasks = len(problem.tasks)
     nc = len(problem.constraints)
@@ -147,6 +174,11 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                   best_x=x0, stale=0, nbad0=None, history=[], messages=[], rollouts=0, done=False,
                   wall=0.0)
     t_start = time.perf_counter() - st["wall"]
+    compile_s = 0.0  # ahead-of-time compilation, timed apart from the iterations' wall time
+    tc = time.perf_counter()
+    lg_c = _compile_cached(problem, lg, (st["x"], plants, st["lam"], mu))
+    compile_s += time.perf_counter() - tc
+    step_c = None
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -156,7 +188,11 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
         if resample:
             plants, _, _ = problem.samples("train", key=jax.random.fold_in(jax.random.key(problem.key_train), k))
         x = st["x"]
-        loss, parts, grad, nbad = lg(x, plants, st["lam"], mu)
+        loss, parts, grad, nbad = lg_c(x, plants, st["lam"], mu)
+        if step_c is None:
+            tc = time.perf_counter()
+            step_c = step.lower(x, st["opt"], loss, grad, plants, st["lam"]).compile()
+            compile_s += time.perf_counter() - tc
         st["rollouts"] += n * n_tasks
         loss_f = float(loss)
         gnorm = float(_norm(grad))
@@ -178,7 +214,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
             iteration=k, loss=loss_f, objective=float(parts["objective"]), goals=_floats(parts["goals"]),
             constraints=_floats(parts["constraints"]), grad_norm=gnorm, lr=st["lr"], accepted=accepted,
             n_diverged=nbad, gains=_gains_lists(_params.to_gains(problem.free, problem.gains, x)),
-            wall=time.perf_counter() - t_start))
+            wall=time.perf_counter() - t_start - compile_s))
         if not accepted:
             st["lr"] = st["lr"] / 2.0
             st["messages"].append(f"iteration {k}: step rejected ({reason}); learning rate halved to {st['lr']:.3g}")
@@ -204,9 +240,9 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                 st["lam"] = jax.nn.relu(st["lam"] + mu * c)
                 st["best"] = np.inf  # the loss changed with λ
             if not st["done"]:
-                st["x"], st["opt"] = step(x, st["opt"], loss, grad, plants, st["lam"])
+                st["x"], st["opt"] = step_c(x, st["opt"], loss, grad, plants, st["lam"])
         st["it"] = k + 1
-        st["wall"] = time.perf_counter() - t_start
+        st["wall"] = time.perf_counter() - t_start - compile_s
         if bar is not None:
             bar.update(1)
             bar.set_postfix(loss=f"{loss_f:.4g}")
@@ -225,7 +261,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
         messages=list(st["messages"]), multipliers=np.asarray(st["lam"]).tolist(),
         solver=dict(optimizer=opt_name, iters=iters, iterations_run=st["it"], lr=lr, clip=clip,
                     resample=resample, mu=mu, al_every=al_every, rollouts=st["rollouts"],
-                    wall_s=st["wall"]),
+                    wall_s=st["wall"], compile_s=compile_s),
         versions=versions(), seeds=dict(key_train=problem.key_train, key_heldout=problem.key_heldout))
     if evaluate:
         from tuning.evaluate import evaluate as _evaluate

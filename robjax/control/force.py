@@ -16,6 +16,9 @@ damps the motion (the lecture's "moves slowly"), K_P holds a posture but biases 
 force.  At a static equilibrium q_ss without integral action the model predicts the
 force error J^T (F_tip - F_d) = g^(q) - g(q) + K_P (q_d - q) (see :func:`predicted_force_error`).
 Wrenches are world-frame ``[f; m]`` at the tool origin (:mod:`robjax.environment`).
+Closed loop with contact: ``simulate(plant, ForceControl(model, F_d), ForceGains(...),
+reference, x0, dt=..., steps=..., environment=wall(...))`` adds -J^T F_tip to the plant's
+dynamics and hands F_tip to the law as ``Measurement.force``.
 """
 from __future__ import annotations
 

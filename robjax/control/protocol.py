@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from robjax.control.gains import PDGains
 from robjax._pytree import pytree_dataclass, static_field
@@ -88,16 +89,18 @@ class ControlLaw:
         for path, leaf in leaves:
             where = _leaf_name(path)
             try:
-                arr = jnp.asarray(leaf)
+                arr = leaf if isinstance(leaf, jax.core.Tracer) else np.asarray(leaf)
             except TypeError:
                 raise ValueError(f"{where} must be numeric, got {leaf!r}") from None
+            if arr.dtype == object:
+                raise ValueError(f"{where} must be numeric, got {leaf!r}")
             if not (jnp.issubdtype(arr.dtype, jnp.number) or jnp.issubdtype(arr.dtype, jnp.bool_)):
                 raise ValueError(f"{where} must be numeric, got dtype {arr.dtype}")
             field = getattr(path[-1], "name", None) if path else None
             if field in JOINT_GAIN_FIELDS and arr.shape not in ((), (n,), (n, n)):
                 raise ValueError(f"{where} must be a scalar, ({n},) or ({n}, {n}) for a {n}-joint "
                                  f"plant, got shape {tuple(arr.shape)}")
-            if not isinstance(leaf, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(arr))):
+            if not isinstance(leaf, jax.core.Tracer) and not bool(np.all(np.isfinite(arr))):
                 raise ValueError(f"{where} must be finite, got {arr}")
 
     def init(self, gains, measurement: Measurement):

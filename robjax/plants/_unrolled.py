@@ -327,3 +327,69 @@ def mass_matrix_and_bias(chain, q, qd):
     links, a0 = link_data(chain)
     kin = kinematics(links, _split(q, n))
     return materialize((crba(links, kin), rnea(links, a0, kin, _split(qd, n), [0.0] * n)), q[0])
+
+
+# ---------------------------------------------------------------- forward dynamics
+def _fd_primal(chain, q, qd, tau):
+    """qdd = M^-1 (tau - n) and the LDL^T factors of M."""
+    from robjax import _ldlt
+
+    M, n_rigid = mass_matrix_and_bias(chain, q, qd)
+    rhs = tau - chain.friction(qd)
+    b = [rhs[i] - n_i for i, n_i in enumerate(n_rigid)]
+    L, Dinv = _ldlt.ldlt_factor_scalars(M)
+    dtype = jnp.result_type(q, qd, tau, chain.mass)
+    return pack(_ldlt.ldlt_solve_factored(L, Dinv, b), dtype, by_column=False), (L, Dinv, dtype)
+
+
+def _fd_tangent(chain, q, qd, tau, dchain, dq, dqd, dtau, qdd, factors):
+    """Implicit differentiation of ID(q, qd, qdd) = tau (Carpentier & Mansard, "Analytical
+    derivatives of rigid body dynamics algorithms", RSS 2018):
+        d qdd = M^-1 (d tau - d ID |_{qdd fixed}),
+    with the RNEA's tangent (friction included) and the factors of the primal solve, so the
+    derivative graph is one RNEA tangent and one triangular solve instead of the tangents of
+    the CRBA and the factorisation."""
+    from robjax import _ldlt
+
+    L, Dinv, dtype = factors
+
+    def inv_dyn(p, a, b):
+        return rigid_inverse_dynamics(p, a, b, qdd) + p.friction(b)
+
+    if dchain is None:
+        d_id = jax.jvp(lambda a, b: inv_dyn(chain, a, b), (q, qd), (dq, dqd))[1]
+    else:
+        d_id = jax.jvp(inv_dyn, (chain, q, qd), (dchain, dq, dqd))[1]
+    r = dtau - d_id
+    return pack(_ldlt.ldlt_solve_factored(L, Dinv, [r[i] for i in range(len(L))]), dtype, by_column=False)
+
+
+def forward_dynamics(chain, q, qd, tau):
+    """qdd = M^-1 (tau - n(q, qd)) by CRBA + RNEA + LDL^T, with the implicit-function JVP
+    (:func:`_fd_tangent`); reverse mode transposes it.  A constant plant stays closed over
+    (pruned at trace time); a traced one is an argument of the custom rule."""
+    leaves = jax.tree.leaves(chain)
+    if all(is_concrete(x) for x in leaves):
+        @jax.custom_jvp
+        def fd(q, qd, tau):
+            return _fd_primal(chain, q, qd, tau)[0]
+
+        @fd.defjvp
+        def _(primals, tangents):
+            q, qd, tau = primals
+            qdd, factors = _fd_primal(chain, q, qd, tau)
+            return qdd, _fd_tangent(chain, q, qd, tau, None, *tangents, qdd, factors)
+
+        return fd(q, qd, tau)
+
+    @jax.custom_jvp
+    def fd_traced(p, q, qd, tau):
+        return _fd_primal(p, q, qd, tau)[0]
+
+    @fd_traced.defjvp
+    def _(primals, tangents):
+        p, q, qd, tau = primals
+        qdd, factors = _fd_primal(p, q, qd, tau)
+        return qdd, _fd_tangent(p, q, qd, tau, *tangents, qdd, factors)
+
+    return fd_traced(chain, q, qd, tau)

@@ -1,0 +1,672 @@
+"""``robjax-bench``: the performance suite of issue 13, side by side in one run.
+
+One call measures, on whatever device JAX runs on, and writes ``bench_<tag>.json`` (device,
+versions, every figure) and ``bench_<tag>.md`` (the tables and the ratios to the targets):
+
+* **rollouts** - batched closed-loop rollouts, ``jit(vmap(simulate))`` over initial states,
+  semi-implicit Euler, dt = 1 ms: env-steps/s = batch x steps / wall time of a call after the
+  first (best of ``repeats``), for single joint, 2-link, RX-60 and Puma 560 under PD, PID
+  and computed torque (exact model), float32 and float64, against the batch size; the first
+  call's time (trace + compile + one run) is recorded beside it; the plain reference
+  dynamics (``dynamics.fast_path(False)``) is run on a few cases for before/after;
+* **baselines**, same closed loop: a hand-written JAX 2-link loop (closed-form M, C, g,
+  ``lax.scan``); a NumPy loop over samples (closed form for 2 links, the Robotics Toolbox's
+  ``accel`` for the Puma); MuJoCo's C engine stepped from Python (``mj_step``, PD torque in
+  ``qfrc_applied``); ``mujoco.rollout`` open loop (no controller, multithreaded C: the raw
+  ceiling of the engine);
+* **mjx** - ``robjax.mjx.simulate_mjx`` on the shipped MJCF of the same robot, same law;
+* **gradients** - reverse-mode ``value_and_grad`` of a batched tuning loss (mean ISE over the
+  batch) with respect to the PD gains over its forward time; forward mode (``jacfwd`` over 2
+  gain scales); compile time of the Puma PD rollout + gradient; temporary memory of the
+  gradient (XLA's ``memory_analysis``) against the horizon with and without
+  ``checkpoint_every``.
+
+``--quick`` runs a few small cases (seconds; used by the tests); the default sizes depend on
+the platform (CPU: batch up to 4096; GPU: up to 2^20).  Timings are wall clock; the JSON
+keeps every number, the markdown the ratios.  Usage::
+
+    robjax-bench [--quick] [--out experiments/results] [--tag cpu]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+SCHEMA = "robjax-bench/1"
+DT = 1e-3
+
+
+# ----------------------------------------------------------------------------- configs
+def config(quick: bool, platform_name: str) -> dict:
+    if quick:
+        return dict(
+            robots=["planar2", "puma560"], cases=[("planar2", "PD", "float32", 16), ("puma560", "PD", "float32", 16)],
+            steps=20, repeats=1, reference_cases=[("planar2", "PD", "float32", 16)],
+            mjx_robots=["planar2"], mjx_batches=[16], numpy_samples=2, numpy_steps=20,
+            mujoco_samples=2, rollout_batch=16, grad_batch=16, grad_steps=20,
+            memory_horizons=[20], checkpoint_every=10, compile_steps=20, compile_plain=False,
+            hand_batches=[16], hand_steps=20, extra=[],
+        )
+    gpu = platform_name != "cpu"
+    batches = [1024, 16384, 1 << 20] if gpu else [16, 256, 4096]
+    robots = ["single_joint", "planar2", "rx60", "puma560"]
+    # every law in float32 over the batches; float64 for PD only (the dtype's cost)
+    cases = [(r, law, "float32", B) for r in robots for law in ("PD", "PID", "CT") for B in batches]
+    cases += [(r, "PD", "float64", B) for r in robots for B in batches]
+    cases += [("planar2", "PD", "float32", 16), ("puma560", "PD", "float32", 16)] if gpu else []
+    return dict(
+        robots=robots, cases=cases, steps=200, repeats=3 if not gpu else 2,
+        reference_cases=[("planar2", "PD", "float32", 16), ("puma560", "PD", "float32", 16),
+                         ("puma560", "PD", "float32", 4096 if not gpu else 16384)],
+        mjx_robots=["planar2", "puma560"], mjx_batches=[16, 1024, 16384] if gpu else [16, 256],
+        numpy_samples=3, numpy_steps=200, mujoco_samples=8, rollout_batch=64,
+        grad_batch=256 if gpu else 64, grad_steps=200,
+        memory_horizons=[100, 400, 1600], checkpoint_every=50, compile_steps=200, compile_plain=True,
+        hand_batches=[16, 1024, 16384, 1 << 20] if gpu else [16, 4096], hand_steps=200,
+        # the issue's GPU targets: 2-link fp32 at batch 1024 and 2^20, horizon 1000
+        extra=[("planar2", "PD", "float32", 1024, 1000)] + ([("planar2", "PD", "float32", 1 << 20, 1000)] if gpu else []),
+    )
+
+
+# ----------------------------------------------------------------------------- helpers
+def _timeit(fn, *args, repeats=3):
+    """(best seconds of a call after the first, seconds of the first call)."""
+    import jax
+
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t0
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return best, first
+
+
+def _robot(name, dtype):
+    import jax
+    import jax.numpy as jnp
+
+    from robjax import plants
+
+    p = {"single_joint": plants.single_joint, "planar2": lambda: plants.planar(2),
+         "rx60": plants.rx60, "puma560": plants.puma560}[name]()
+    return jax.tree.map(lambda x: x.astype(dtype) if hasattr(x, "astype") else x, p)
+
+
+def _setpoint(n, dtype):
+    import jax.numpy as jnp
+
+    qr = jnp.asarray(np.linspace(0.3, -0.4, n), dtype)
+    z = jnp.zeros(n, dtype)
+    return qr, (lambda t: (qr, z, z))
+
+
+def _law(name, plant, n, dtype):
+    import jax.numpy as jnp
+
+    from robjax.control import PD, PID, ComputedTorque, PDGains, PIDGains
+
+    kp, kd, ki = (jnp.full(n, v, dtype) for v in (100.0, 20.0, 10.0))
+    if name == "PD":
+        return PD(), PDGains(kp, kd)
+    if name == "PID":
+        return PID(), PIDGains(kp, ki, kd)
+    return ComputedTorque(plant), PDGains(kp, kd)
+
+
+def _q0(B, n, dtype, seed=0):
+    import jax
+    import jax.numpy as jnp
+
+    return (0.1 * jax.random.normal(jax.random.key(seed), (B, n))).astype(dtype)
+
+
+def rollout_fn(plant, law, gains, reference, n, dtype, steps, sim=None):
+    """jit(vmap) of a rollout over initial positions, returning the final state."""
+    import jax
+    import jax.numpy as jnp
+
+    from robjax.simulate import simulate
+
+    sim = sim or simulate
+
+    def one(q0):
+        tr = sim(plant, law, gains, reference, (q0, jnp.zeros(n, dtype)), dt=DT, steps=steps,
+                 integrator="euler")
+        return tr.q[-1]
+
+    return jax.jit(jax.vmap(one))
+
+
+def measure_rollout(robot, law_name, dtype_name, B, steps, repeats, fast=True):
+    import jax.numpy as jnp
+
+    from robjax import dynamics
+
+    dtype = jnp.dtype(dtype_name)
+    plant = _robot(robot, dtype)
+    n = plant.dof
+    law, gains = _law(law_name, plant, n, dtype)
+    _, ref = _setpoint(n, dtype)
+    f = rollout_fn(plant, law, gains, ref, n, dtype, steps)
+    q0 = _q0(B, n, dtype)
+    with dynamics.fast_path(fast):
+        best, first = _timeit(f, q0, repeats=repeats)
+    return dict(robot=robot, law=law_name, dtype=dtype_name, batch=B, steps=steps,
+                fast_path=fast, env_steps_per_s=B * steps / best, run_s=best, first_call_s=first)
+
+
+# ----------------------------------------------------------------------------- baselines
+PLANAR2 = dict(l1=1.0, lc1=0.5, lc2=0.5, m1=1.0, m2=1.0, I1=1.0 / 12, I2=1.0 / 12, g=9.81)
+
+
+def hand_two_link(B, steps, dtype_name="float32"):
+    """The hand-written JAX loop: closed-form 2-link M, C, g (planar(2): unit rods, gravity
+    along -y), PD to the set point, semi-implicit Euler, ``lax.scan``."""
+    import jax
+    import jax.numpy as jnp
+
+    P = PLANAR2
+    dtype = jnp.dtype(dtype_name)
+    qr, _ = _setpoint(2, dtype)
+    kp, kd = 100.0, 20.0
+
+    def step(x, _):
+        q, qd = x
+        tau = kp * (qr - q) - kd * qd
+        c2, s2 = jnp.cos(q[..., 1]), jnp.sin(q[..., 1])
+        a = P["I1"] + P["I2"] + P["m1"] * P["lc1"] ** 2 + P["m2"] * (P["l1"] ** 2 + P["lc2"] ** 2 + 2 * P["l1"] * P["lc2"] * c2)
+        b = P["I2"] + P["m2"] * (P["lc2"] ** 2 + P["l1"] * P["lc2"] * c2)
+        d = P["I2"] + P["m2"] * P["lc2"] ** 2
+        h = -P["m2"] * P["l1"] * P["lc2"] * s2
+        n1 = h * qd[..., 1] * (2 * qd[..., 0] + qd[..., 1])
+        n2 = -h * qd[..., 0] ** 2
+        c1, c12 = jnp.cos(q[..., 0]), jnp.cos(q[..., 0] + q[..., 1])
+        g1 = (P["m1"] * P["lc1"] + P["m2"] * P["l1"]) * P["g"] * c1 + P["m2"] * P["lc2"] * P["g"] * c12
+        g2 = P["m2"] * P["lc2"] * P["g"] * c12
+        r1, r2 = tau[..., 0] - n1 - g1, tau[..., 1] - n2 - g2
+        det = a * d - b * b
+        qdd = jnp.stack([(d * r1 - b * r2) / det, (a * r2 - b * r1) / det], -1)
+        qd = qd + DT * qdd
+        return (q + DT * qd, qd), None
+
+    @jax.jit
+    def run(q0):
+        return jax.lax.scan(step, (q0, jnp.zeros_like(q0)), None, length=steps)[0][0]
+
+    return run
+
+
+def numpy_two_link(samples, steps):
+    """NumPy loop over samples and steps, same closed loop as :func:`hand_two_link`."""
+    P = PLANAR2
+    qr = np.linspace(0.3, -0.4, 2)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(samples):
+        q, qd = 0.1 * rng.standard_normal(2), np.zeros(2)
+        for _ in range(steps):
+            tau = 100.0 * (qr - q) - 20.0 * qd
+            c2, s2 = np.cos(q[1]), np.sin(q[1])
+            M = np.array([[P["I1"] + P["I2"] + P["m1"] * P["lc1"] ** 2 + P["m2"] * (P["l1"] ** 2 + P["lc2"] ** 2 + 2 * P["l1"] * P["lc2"] * c2),
+                           P["I2"] + P["m2"] * (P["lc2"] ** 2 + P["l1"] * P["lc2"] * c2)], [0.0, P["I2"] + P["m2"] * P["lc2"] ** 2]])
+            M[1, 0] = M[0, 1]
+            h = -P["m2"] * P["l1"] * P["lc2"] * s2
+            c12 = np.cos(q[0] + q[1])
+            n = np.array([h * qd[1] * (2 * qd[0] + qd[1]) + (P["m1"] * P["lc1"] + P["m2"] * P["l1"]) * P["g"] * np.cos(q[0]) + P["m2"] * P["lc2"] * P["g"] * c12,
+                          -h * qd[0] ** 2 + P["m2"] * P["lc2"] * P["g"] * c12])
+            qd = qd + DT * np.linalg.solve(M, tau - n)
+            q = q + DT * qd
+    return samples * steps / (time.perf_counter() - t0)
+
+
+def numpy_puma(samples, steps):
+    """NumPy loop with the Robotics Toolbox's Puma 560 ``accel`` (its compiled RNEA)."""
+    import roboticstoolbox as rtb
+
+    robot = rtb.models.DH.Puma560()
+    qr = np.linspace(0.3, -0.4, 6)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(samples):
+        q, qd = 0.1 * rng.standard_normal(6), np.zeros(6)
+        for _ in range(steps):
+            tau = 100.0 * (qr - q) - 20.0 * qd
+            qd = qd + DT * robot.accel(q, qd, tau)
+            q = q + DT * qd
+    return samples * steps / (time.perf_counter() - t0)
+
+
+def _mj_model(robot):
+    import mujoco
+
+    from robjax.mjx import load_mjcf, model_path
+
+    m = load_mjcf(model_path(robot))
+    m.opt.timestep = DT
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    return m
+
+
+def mujoco_closed_loop(robot, samples, steps):
+    """MuJoCo's C engine stepped from Python: PD torque in qfrc_applied, mj_step."""
+    import mujoco
+
+    m = _mj_model(robot)
+    d = mujoco.MjData(m)
+    n = m.nv
+    qr = np.linspace(0.3, -0.4, n)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(samples):
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = 0.1 * rng.standard_normal(n)
+        for _ in range(steps):
+            d.qfrc_applied[:] = 100.0 * (qr - d.qpos) - 20.0 * d.qvel
+            mujoco.mj_step(m, d)
+    return samples * steps / (time.perf_counter() - t0)
+
+
+def mujoco_rollout_open_loop(robot, batch, steps):
+    """``mujoco.rollout`` open loop (no controller): the engine's raw ceiling."""
+    import mujoco
+    from mujoco import rollout
+
+    m = _mj_model(robot)
+    d = mujoco.MjData(m)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.zeros(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, state, spec)
+    init = np.tile(state, (batch, 1))
+    nthread = os.cpu_count() or 1
+    datas = [mujoco.MjData(m) for _ in range(nthread)]
+    rollout.rollout(m, datas, init, nstep=2)
+    t0 = time.perf_counter()
+    rollout.rollout(m, datas, init, nstep=steps)
+    return batch * steps / (time.perf_counter() - t0)
+
+
+def measure_mjx(robot, dtype_name, B, steps, repeats):
+    import jax
+    import jax.numpy as jnp
+
+    from robjax import mjx as rmjx
+
+    dtype = jnp.dtype(dtype_name)
+    plant = rmjx.load_model(robot)
+    if dtype_name == "float32":
+        plant = jax.tree.map(lambda x: x.astype(dtype) if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.floating) else x, plant)
+    n = plant.dof
+    law, gains = _law("PD", plant, n, dtype)
+    _, ref = _setpoint(n, dtype)
+    f = rollout_fn(plant, law, gains, ref, n, dtype, steps, sim=rmjx.simulate_mjx)
+    best, first = _timeit(f, _q0(B, n, dtype), repeats=repeats)
+    return dict(robot=robot, law="PD", dtype=dtype_name, batch=B, steps=steps,
+                env_steps_per_s=B * steps / best, run_s=best, first_call_s=first)
+
+
+# ----------------------------------------------------------------------------- gradients
+def _tuning(robot, B, steps, checkpoint_every=None, dtype_name="float32"):
+    """(loss(gains scale (2,)), scale0): mean ISE over a batch of rollouts, PD gains
+    kp = s0 * 100, kd = s1 * 20."""
+    import jax
+    import jax.numpy as jnp
+
+    from robjax.control import PD, PDGains
+    from robjax.simulate import simulate
+
+    dtype = jnp.dtype(dtype_name)
+    plant = _robot(robot, dtype)
+    n = plant.dof
+    _, ref = _setpoint(n, dtype)
+    q0s = _q0(B, n, dtype)
+
+    def loss(scale):
+        gains = PDGains(jnp.full(n, 100.0, dtype) * scale[0], jnp.full(n, 20.0, dtype) * scale[1])
+
+        def one(q0):
+            tr = simulate(plant, PD(), gains, ref, (q0, jnp.zeros(n, dtype)), dt=DT, steps=steps,
+                          integrator="euler", checkpoint_every=checkpoint_every)
+            return jnp.sum((tr.q_ref - tr.q) ** 2) * DT
+
+        return jnp.mean(jax.vmap(one)(q0s))
+
+    return loss, jnp.ones(2, dtype)
+
+
+def measure_gradients(robot, B, steps, repeats):
+    import jax
+
+    loss, s0 = _tuning(robot, B, steps)
+    fwd, fwd_first = _timeit(jax.jit(loss), s0, repeats=repeats)
+    rev, rev_first = _timeit(jax.jit(jax.value_and_grad(loss)), s0, repeats=repeats)
+    fm, fm_first = _timeit(jax.jit(jax.jacfwd(loss)), s0, repeats=repeats)
+    return dict(robot=robot, batch=B, steps=steps, forward_s=fwd, reverse_s=rev, forward_mode_s=fm,
+                reverse_over_forward=rev / fwd, forward_mode_over_forward=fm / fwd,
+                forward_first_call_s=fwd_first, reverse_first_call_s=rev_first,
+                forward_mode_first_call_s=fm_first)
+
+
+def measure_compile(robot, B, steps, fast=True):
+    """Seconds of the first call (trace + compile + run) of the PD rollout and its gradient."""
+    import jax
+
+    from robjax import dynamics
+
+    with dynamics.fast_path(fast):
+        loss, s0 = _tuning(robot, B, steps)
+        t0 = time.perf_counter()
+        jax.block_until_ready(jax.jit(jax.value_and_grad(loss))(s0))
+        both = time.perf_counter() - t0
+        loss, s0 = _tuning(robot, B, steps)
+        lowered_t0 = time.perf_counter()
+        jax.jit(jax.value_and_grad(loss)).lower(s0).compile()
+        compile_only = time.perf_counter() - lowered_t0
+    return dict(robot=robot, batch=B, steps=steps, fast_path=fast, rollout_plus_gradient_first_call_s=both,
+                gradient_lower_compile_s=compile_only)
+
+
+def measure_memory(robot, B, horizons, checkpoint_every):
+    import jax
+
+    out = []
+    for T in horizons:
+        for ck in (None, checkpoint_every):
+            if ck is not None and T % ck:
+                continue
+            loss, s0 = _tuning(robot, B, T, checkpoint_every=ck)
+            c = jax.jit(jax.value_and_grad(loss)).lower(s0).compile()
+            try:
+                ma = c.memory_analysis()
+                temp = int(ma.temp_size_in_bytes)
+            except Exception:  # noqa: BLE001 - not every backend reports it
+                temp = None
+            out.append(dict(robot=robot, batch=B, steps=T, checkpoint_every=ck, temp_bytes=temp))
+    return out
+
+
+# ----------------------------------------------------------------------------- report
+def environment() -> dict:
+    import jax
+
+    info = dict(python=platform.python_version(), jax=jax.__version__, platform=jax.default_backend(),
+                device=jax.devices()[0].device_kind, device_count=jax.device_count(),
+                cpu_count=os.cpu_count(), machine=platform.machine())
+    for mod in ("jaxlib", "numpy", "mujoco", "mujoco.mjx"):
+        try:
+            m = __import__(mod, fromlist=["_"])
+            info[mod] = getattr(m, "__version__", "?")
+        except Exception:  # noqa: BLE001
+            info[mod] = None
+    try:
+        from importlib.metadata import version
+
+        info["mujoco-mjx"] = version("mujoco-mjx")
+        info["robjax"] = version("robjax")
+    except Exception:  # noqa: BLE001
+        pass
+    return info
+
+
+def _find(rows, **kw):
+    for r in rows:
+        if all(r.get(k) == v for k, v in kw.items()):
+            return r
+    return None
+
+
+def ratios(res: dict) -> list[dict]:
+    """The issue's targets as (name, value, target, met), computed from one run's results."""
+    out = []
+    R, H = res["rollouts"], res["baselines"].get("hand_two_link", [])
+
+    def add(name, value, target, note=""):
+        ok = None if value is None or target is None else bool(value >= target)
+        out.append(dict(name=name, value=value, target=target, met=ok, note=note))
+
+    for h in H:
+        r = _find(R, robot="planar2", law="PD", dtype="float32", batch=h["batch"], steps=h["steps"], fast_path=True)
+        if r:
+            add(f"analytic 2-link / hand-written loop, B={h['batch']} T={h['steps']}",
+                r["env_steps_per_s"] / h["env_steps_per_s"], 0.5)
+    for m in res["mjx"]:
+        r = _find(R, robot=m["robot"], law="PD", dtype=m["dtype"], batch=m["batch"], steps=m["steps"], fast_path=True)
+        if r:
+            add(f"analytic / MJX, {m['robot']} PD {m['dtype']} B={m['batch']}", r["env_steps_per_s"] / m["env_steps_per_s"],
+                50.0 if m["batch"] >= 16384 else None)
+    for robot, key in (("planar2", "numpy_two_link"), ("puma560", "numpy_puma")):
+        base = res["baselines"].get(key)
+        if base:
+            best = max((r["env_steps_per_s"] for r in R if r["robot"] == robot and r["law"] == "PD" and r["fast_path"]), default=None)
+            if best:
+                add(f"analytic {robot} PD (best batch) / NumPy loop", best / base, 100.0 if res["env"]["platform"] == "cpu" else None)
+    for robot, key in (("planar2", "mujoco_c_planar2"), ("puma560", "mujoco_c_puma560")):
+        base = res["baselines"].get(key)
+        if base:
+            best = max((r["env_steps_per_s"] for r in R if r["robot"] == robot and r["law"] == "PD" and r["fast_path"]), default=None)
+            if best:
+                add(f"analytic {robot} PD (best batch) / MuJoCo C closed loop from Python", best / base, None)
+    for robot, key in (("planar2", "mujoco_rollout_planar2"), ("puma560", "mujoco_rollout_puma560")):
+        base = res["baselines"].get(key)
+        if base:
+            best = max((r["env_steps_per_s"] for r in R if r["robot"] == robot and r["law"] == "PD" and r["fast_path"]), default=None)
+            if best:
+                add(f"analytic {robot} PD (best batch) / mujoco.rollout open loop", best / base, None)
+    for r in R:
+        if not r["fast_path"]:
+            f = _find(R, robot=r["robot"], law=r["law"], dtype=r["dtype"], batch=r["batch"], steps=r["steps"], fast_path=True)
+            if f:
+                add(f"fast path / plain reference, {r['robot']} {r['law']} {r['dtype']} B={r['batch']}",
+                    f["env_steps_per_s"] / r["env_steps_per_s"], None)
+    for r in R:
+        if r["robot"] == "planar2" and r["law"] == "PD" and r["dtype"] == "float32" and r["steps"] == 1000 and r["fast_path"]:
+            add(f"GPU 2-link fp32 env-steps/s, B={r['batch']} T=1000", r["env_steps_per_s"],
+                (1e9 if r["batch"] <= 1024 else 1e11) if res["env"]["platform"] != "cpu" else None)
+    for g in res["gradients"]:
+        out.append(dict(name=f"reverse-mode grad / forward, {g['robot']} B={g['batch']} T={g['steps']}",
+                        value=g["reverse_over_forward"], target=3.0, met=bool(g["reverse_over_forward"] <= 3.0),
+                        note="target is an upper bound"))
+        out.append(dict(name=f"forward-mode (2 gains) / forward, {g['robot']} B={g['batch']}",
+                        value=g["forward_mode_over_forward"], target=None, met=None, note=""))
+    for c in res["compile"]:
+        out.append(dict(name=f"{c['robot']} PD rollout + gradient first call (s), fast={c['fast_path']}, T={c['steps']}",
+                        value=c["rollout_plus_gradient_first_call_s"], target=5.0 if c["fast_path"] else None,
+                        met=bool(c["rollout_plus_gradient_first_call_s"] <= 5.0) if c["fast_path"] else None,
+                        note="target is an upper bound"))
+    return out
+
+
+def markdown(res: dict) -> str:
+    e = res["env"]
+    lines = [f"# robjax-bench ({'quick' if res['quick'] else 'full'})", "",
+             f"device: {e['device']} ({e['platform']}, {e['device_count']} device(s), {e['cpu_count']} CPU cores); "
+             f"jax {e['jax']}, mujoco {e.get('mujoco')}, mujoco-mjx {e.get('mujoco-mjx')}, python {e['python']}",
+             f"semi-implicit Euler, dt = 1 ms, set-point tracking from q0 ~ 0.1 N(0, 1); times: best of "
+             f"{res['config']['repeats']} after the first call; env-steps/s = batch x steps / time.", "",
+             "## Ratios against the issue's targets", "",
+             "| ratio | value | target | met |", "| --- | ---: | ---: | :---: |"]
+    for r in res["ratios"]:
+        v = "n/a" if r["value"] is None else f"{r['value']:.3g}"
+        t = "" if r["target"] is None else (("<= " if "upper" in r["note"] else ">= ") + f"{r['target']:.3g}")
+        m = "" if r["met"] is None else ("yes" if r["met"] else "**no**")
+        lines.append(f"| {r['name']} | {v} | {t} | {m} |")
+    lines += ["", "## Rollouts (analytic backend)", "",
+              "| robot | law | dtype | batch | steps | path | env-steps/s | run s | first call s |",
+              "| --- | --- | --- | ---: | ---: | --- | ---: | ---: | ---: |"]
+    for r in res["rollouts"]:
+        lines.append(f"| {r['robot']} | {r['law']} | {r['dtype']} | {r['batch']} | {r['steps']} | "
+                     f"{'fast' if r['fast_path'] else 'plain'} | {r['env_steps_per_s']:.3g} | {r['run_s']:.3g} | {r['first_call_s']:.2f} |")
+    lines += ["", "## MJX backend (same robot, PD)", "", "| robot | dtype | batch | steps | env-steps/s | first call s |",
+              "| --- | --- | ---: | ---: | ---: | ---: |"]
+    for r in res["mjx"]:
+        lines.append(f"| {r['robot']} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['env_steps_per_s']:.3g} | {r['first_call_s']:.2f} |")
+    lines += ["", "## Baselines", "", "| baseline | env-steps/s |", "| --- | ---: |"]
+    for k, v in res["baselines"].items():
+        if isinstance(v, list):
+            for h in v:
+                lines.append(f"| {k} B={h['batch']} T={h['steps']} | {h['env_steps_per_s']:.3g} |")
+        elif v is not None:
+            lines.append(f"| {k} | {v:.3g} |")
+    lines += ["", "## Gradients", "", "| robot | batch | steps | forward s | reverse s | rev/fwd | fwd-mode s | fwd-mode/fwd |",
+              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for g in res["gradients"]:
+        lines.append(f"| {g['robot']} | {g['batch']} | {g['steps']} | {g['forward_s']:.3g} | {g['reverse_s']:.3g} | "
+                     f"{g['reverse_over_forward']:.2f} | {g['forward_mode_s']:.3g} | {g['forward_mode_over_forward']:.2f} |")
+    lines += ["", "## Compile (first call of rollout + gradient)", "", "| robot | path | first call s | lower+compile s |",
+              "| --- | --- | ---: | ---: |"]
+    for c in res["compile"]:
+        lines.append(f"| {c['robot']} | {'fast' if c['fast_path'] else 'plain'} | {c['rollout_plus_gradient_first_call_s']:.2f} | {c['gradient_lower_compile_s']:.2f} |")
+    lines += ["", "## Gradient memory (XLA temp bytes) vs horizon", "", "| robot | batch | steps | checkpoint_every | temp MiB |",
+              "| --- | ---: | ---: | ---: | ---: |"]
+    for m in res["memory"]:
+        mb = "n/a" if m["temp_bytes"] is None else f"{m['temp_bytes'] / 2**20:.2f}"
+        lines.append(f"| {m['robot']} | {m['batch']} | {m['steps']} | {m['checkpoint_every']} | {mb} |")
+    if res["errors"]:
+        lines += ["", "## Not measured (errors)", ""] + [f"* {k}: {v}" for k, v in res["errors"].items()]
+    return "\n".join(lines) + "\n"
+
+
+def run(quick: bool = False, log=print, save=lambda res: None) -> dict:
+    """Measure everything (module docstring); ``save(res)`` is called after each section so
+    that a run cut short still leaves its figures."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # float64 cases; float32 ones cast explicitly
+    env = environment()
+    cfg = config(quick, env["platform"])
+    res = dict(schema=SCHEMA, quick=quick, env=env, config={k: v for k, v in cfg.items()},
+               rollouts=[], mjx=[], baselines={}, gradients=[], compile=[], memory=[], errors={})
+
+    def attempt(key, fn):
+        try:
+            return fn()
+        except Exception as exc:  # noqa: BLE001 - a missing optional backend is reported, not fatal
+            res["errors"][key] = f"{type(exc).__name__}: {exc}"[:300]
+            log(f"  {key}: FAILED {res['errors'][key]}")
+            return None
+
+    hand = []
+    for B in cfg["hand_batches"]:
+        for T in sorted({cfg["hand_steps"]} | {e[4] for e in cfg["extra"] if e[3] == B}):
+            h = attempt(f"hand B={B} T={T}", lambda: _timeit(hand_two_link(B, T), _q0(B, 2, "float32"), repeats=cfg["repeats"]))
+            if h:
+                hand.append(dict(batch=B, steps=T, env_steps_per_s=B * T / h[0], first_call_s=h[1]))
+                log(f"hand-written 2-link B={B} T={T}: {B * T / h[0]:.3g}")
+    for e in cfg["extra"]:  # the hand loop at the extra sizes too
+        if not _find(hand, batch=e[3], steps=e[4]):
+            h = attempt(f"hand B={e[3]} T={e[4]}", lambda: _timeit(hand_two_link(e[3], e[4]), _q0(e[3], 2, "float32"), repeats=cfg["repeats"]))
+            if h:
+                hand.append(dict(batch=e[3], steps=e[4], env_steps_per_s=e[3] * e[4] / h[0], first_call_s=h[1]))
+    res["baselines"]["hand_two_link"] = hand
+    save(res)
+    b = res["baselines"]
+    b["numpy_two_link"] = attempt("numpy 2-link", lambda: numpy_two_link(cfg["numpy_samples"], cfg["numpy_steps"]))
+    if "puma560" in cfg["robots"]:
+        b["numpy_puma"] = attempt("numpy puma (roboticstoolbox)", lambda: numpy_puma(cfg["numpy_samples"], cfg["numpy_steps"]))
+    for robot in cfg["mjx_robots"]:
+        b[f"mujoco_c_{robot}"] = attempt(f"mujoco C {robot}", lambda: mujoco_closed_loop(robot, cfg["mujoco_samples"], cfg["numpy_steps"]))
+        b[f"mujoco_rollout_{robot}"] = attempt(f"mujoco.rollout {robot}", lambda: mujoco_rollout_open_loop(robot, cfg["rollout_batch"], cfg["numpy_steps"]))
+    log(f"baselines: { {k: v for k, v in b.items() if not isinstance(v, list)} }")
+    save(res)
+
+    for robot in cfg["mjx_robots"]:
+        for B in cfg["mjx_batches"]:
+            # float64: MJX's data follow jax_enable_x64, so its float32 mode needs x64 off
+            r = attempt(f"mjx {robot} {B}", lambda: measure_mjx(robot, "float64", B, cfg["steps"], cfg["repeats"]))
+            if r:
+                res["mjx"].append(r)
+                log(f"mjx {robot} B={B}: {r['env_steps_per_s']:.3g}")
+                if not _find(res["rollouts"], robot=robot, law="PD", dtype="float64", batch=B, steps=cfg["steps"], fast_path=True):
+                    a = attempt(f"rollout {robot} PD float64 {B}", lambda: measure_rollout(robot, "PD", "float64", B, cfg["steps"], cfg["repeats"]))
+                    if a:
+                        res["rollouts"].append(a)
+
+    for robot, law, dt, B, T in cfg["extra"]:
+        r = attempt(f"rollout {robot} {law} {dt} {B} T={T}", lambda: measure_rollout(robot, law, dt, B, T, cfg["repeats"]))
+        if r:
+            res["rollouts"].append(r)
+            log(f"rollout {robot} {law} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g}")
+    for robot, law, dt, B in cfg["reference_cases"]:
+        r = attempt(f"plain {robot} {law} {dt} {B}", lambda: measure_rollout(robot, law, dt, B, cfg["steps"], cfg["repeats"], fast=False))
+        if r:
+            res["rollouts"].append(r)
+            log(f"plain   {robot} {law} {dt} B={B}: {r['env_steps_per_s']:.3g}")
+        if not _find(res["rollouts"], robot=robot, law=law, dtype=dt, batch=B, steps=cfg["steps"], fast_path=True):
+            r = attempt(f"rollout {robot} {law} {dt} {B}", lambda: measure_rollout(robot, law, dt, B, cfg["steps"], cfg["repeats"]))
+            if r:
+                res["rollouts"].append(r)
+
+    save(res)
+    save(res)
+    for robot in ("planar2", "puma560"):
+        g = attempt(f"gradients {robot}", lambda: measure_gradients(robot, cfg["grad_batch"], cfg["grad_steps"], cfg["repeats"]))
+        if g:
+            res["gradients"].append(g)
+            log(f"gradients {robot}: rev/fwd {g['reverse_over_forward']:.2f}, fwd-mode/fwd {g['forward_mode_over_forward']:.2f}")
+    for fast in (True, False) if cfg["compile_plain"] else (True,):
+        c = attempt(f"compile puma fast={fast}", lambda: measure_compile("puma560", 16, cfg["compile_steps"], fast))
+        if c:
+            res["compile"].append(c)
+            log(f"compile puma560 PD rollout+grad fast={fast}: {c['rollout_plus_gradient_first_call_s']:.2f} s")
+    m = attempt("memory", lambda: measure_memory("puma560", 16, cfg["memory_horizons"], cfg["checkpoint_every"]))
+    res["memory"] = m or []
+    save(res)
+    for robot, law, dt, B in cfg["cases"]:
+        r = attempt(f"rollout {robot} {law} {dt} {B}",
+                    lambda: measure_rollout(robot, law, dt, B, cfg["steps"], cfg["repeats"]))
+        if r:
+            res["rollouts"].append(r)
+            log(f"rollout {robot:12s} {law:3s} {dt} B={B:<8d} {r['env_steps_per_s']:.3g} env-steps/s (first {r['first_call_s']:.2f} s)")
+    save(res)
+    res["ratios"] = ratios(res)
+    return res
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    return x
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="robjax-bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="a few small cases (seconds), for CI")
+    ap.add_argument("--out", default=".", help="folder for bench_<tag>.json and .md")
+    ap.add_argument("--tag", default=None, help="file tag (default: quick, cpu or the GPU's name)")
+    args = ap.parse_args(argv)
+    os.makedirs(args.out, exist_ok=True)
+
+    def save(res):
+        env = res["env"]
+        tag = args.tag or ("quick" if args.quick else "cpu" if env["platform"] == "cpu"
+                           else "gpu_" + "".join(c if c.isalnum() else "_" for c in env["device"].lower()))
+        res = dict(res, ratios=ratios(res))
+        with open(os.path.join(args.out, f"bench_{tag}.json"), "w") as f:
+            json.dump(_jsonable(res), f, indent=1)
+        md = markdown(res)
+        with open(os.path.join(args.out, f"bench_{tag}.md"), "w") as f:
+            f.write(md)
+        return md
+
+    res = run(args.quick, log=lambda s: print(s, flush=True), save=save)
+    print(save(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

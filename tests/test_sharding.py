@@ -1,0 +1,104 @@
+"""The sample axis sharded over devices equals the single-device run (issue: beyond one device).
+
+The multi-device cases run in a subprocess with ``--xla_force_host_platform_device_count=4``
+(XLA reads the flag once, at start-up), on a sample count (10) that 4 does not divide.
+"""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from robjax import sharding
+
+SCRIPT = textwrap.dedent("""
+    import json, sys
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+    from robjax import control, metrics, plants, sharding, trajectory, uncertainty
+    from robjax.simulate import simulate
+
+    assert jax.device_count() == 4, jax.devices()
+    spec = uncertainty.Spec(perturbations=(uncertainty.scale("mass", 0.7, 1.3),
+                                           uncertainty.set_uniform("payload_mass", 0.0, 0.5)))
+    batch = uncertainty.sample(plants.planar(2), spec, jax.random.key(3), 10)
+    ref = trajectory.quintic(jnp.zeros(2), jnp.array([0.5, -0.3]), 0.2)
+    x0 = (jnp.zeros(2), jnp.zeros(2))
+
+    def ise(gains, plant):
+        tr = simulate(plant, control.PD(), gains, ref, x0, dt=2e-3, steps=100)
+        return metrics.ise(tr.t, tr.q_ref - tr.q)
+
+    gains = control.PDGains(jnp.array([80.0, 60.0]), jnp.array([12.0, 9.0]))
+    out = {}
+    for k in (1, 4):
+        mesh = sharding.sample_mesh(k)
+        per = sharding.map_samples(lambda p: ise(gains, p), batch, mesh=mesh)
+        summ = sharding.monte_carlo_summary(lambda p: ise(gains, p), batch, mesh=mesh)
+        val, grad = sharding.value_and_grad_over_samples(ise, gains, batch, reduce="cvar", alpha=0.7, mesh=mesh)
+        out[k] = dict(per=[float(v) for v in per], summary=summ, cvar=float(val),
+                      grad=[float(v) for v in jnp.concatenate([grad.kp, grad.kd])],
+                      devices=len(per.sharding.device_set))
+    print(json.dumps(out))
+""")
+
+
+@pytest.fixture(scope="module")
+def four_devices():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    res = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    return out["1"], out["4"]
+
+
+def test_sharded_monte_carlo_equals_single_device(four_devices):
+    one, four = four_devices
+    assert four["devices"] == 4 and one["devices"] == 1
+    assert len(four["per"]) == 10  # padding removed
+    np.testing.assert_allclose(four["per"], one["per"], rtol=1e-12)
+    for key in ("mean", "cvar", "max"):
+        np.testing.assert_allclose(four["summary"][key], one["summary"][key], rtol=1e-12)
+    assert four["summary"]["nonfinite"] == 0
+    # the summary is the plain reduction of the per-sample values (no sample counted twice)
+    per = np.asarray(one["per"])
+    np.testing.assert_allclose(one["summary"]["mean"], per.mean(), rtol=1e-12)
+    np.testing.assert_allclose(one["summary"]["max"], per.max(), rtol=1e-12)
+    np.testing.assert_allclose(one["summary"]["cvar"], np.sort(per)[::-1][:1].mean(), rtol=1e-12)
+
+
+def test_sharded_tuning_gradient_equals_single_device(four_devices):
+    one, four = four_devices
+    per = np.sort(np.asarray(one["per"]))[::-1]
+    np.testing.assert_allclose(one["cvar"], per[:3].mean(), rtol=1e-12)  # CVaR_0.7 of 10: worst 3
+    np.testing.assert_allclose(four["cvar"], one["cvar"], rtol=1e-12)
+    np.testing.assert_allclose(four["grad"], one["grad"], rtol=1e-10)
+    assert np.all(np.isfinite(four["grad"])) and np.any(np.asarray(four["grad"]) != 0)
+
+
+def test_padding_and_masked_reductions():
+    tree = dict(a=jnp.arange(5.0), b=jnp.ones((5, 2)))
+    padded, mask = sharding.pad_samples(tree, 4)
+    assert padded["a"].shape == (8,) and padded["b"].shape == (8, 2)
+    np.testing.assert_array_equal(mask, [True] * 5 + [False] * 3)
+    np.testing.assert_allclose(padded["a"][5:], 4.0)  # the last sample repeated
+    x = padded["a"]
+    assert float(sharding.masked_mean(x, mask)) == 2.0
+    assert float(sharding.masked_max(x, mask)) == 4.0
+    assert float(sharding.masked_cvar(x, mask, alpha=0.6)) == 3.5  # worst 2 of 5
+
+
+def test_bad_arguments_are_named():
+    with pytest.raises(ValueError, match="devices"):
+        sharding.sample_mesh(0)
+    with pytest.raises(ValueError, match="multiple"):
+        sharding.pad_samples(dict(a=jnp.ones(3)), 0)
+    with pytest.raises(ValueError, match="leading"):
+        sharding.pad_samples(dict(a=jnp.ones(3), b=jnp.ones(4)), 2)
+    with pytest.raises(ValueError, match="reduce"):
+        sharding.value_and_grad_over_samples(lambda t, s: t * s, jnp.ones(()), jnp.ones(4), reduce="median")
