@@ -93,7 +93,6 @@ def _timeit(fn, *args, repeats=3):
 
 def _robot(name, dtype):
     import jax
-    import jax.numpy as jnp
 
     from robjax import plants
 
@@ -125,7 +124,6 @@ def _law(name, plant, n, dtype):
 
 def _q0(B, n, dtype, seed=0):
     import jax
-    import jax.numpy as jnp
 
     return (0.1 * jax.random.normal(jax.random.key(seed), (B, n))).astype(dtype)
 

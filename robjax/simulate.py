@@ -37,6 +37,7 @@ from robjax import dynamics as dyn
 from robjax import integrators
 from robjax._checks import require_finite
 from robjax.control.protocol import Measurement, Reference, check_gains
+from robjax._ldlt import solve_spd
 from robjax._pytree import pytree_dataclass, static_field
 
 SIMULATE_STATIC_ARGNAMES = ("steps", "duration", "dt", "integrator", "control_every",
@@ -123,7 +124,7 @@ def _accel(plant, act, q, qd, tau):
     if act is None:
         return dyn.forward_dynamics(plant, q, qd, tau)
     M = dyn.mass_matrix(plant, q) + jnp.diag(act.motors.Kr**2 * act.motors.I)
-    return jnp.linalg.solve(M, tau - dyn.bias(plant, q, qd))
+    return solve_spd(M, tau - dyn.bias(plant, q, qd))
 
 
 def _integrate(plant, act, q, qd, tau_fn, h, method):
@@ -490,7 +491,9 @@ def simulate(
             return (q, qd, cur, bad), None
 
         c = (q, qd, cur, bad)
-        if d_period is None:
+        if control_every == 1:  # one integration step per period: no inner loop to launch
+            c, _ = substep(c, None if d_period is None else d_period[0])
+        elif d_period is None:
             c, _ = jax.lax.scan(lambda c, _: substep(c, None), c, None, length=control_every)
         else:
             c, _ = jax.lax.scan(substep, c, d_period)

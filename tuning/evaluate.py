@@ -17,7 +17,7 @@ from robjax.design import routh
 from tuning import params as _params
 from tuning import risk as _risk
 from tuning.goals import closed_loop_poles
-from tuning.objective import batched_values, control_period, diverged, sanitize
+from tuning.objective import batched_values, control_period, sanitize
 
 
 def _poles(problem, plant, gains):

@@ -13,11 +13,10 @@ Lagrangian of the hard constraints C_c <= 0.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from tuning import params as _params
 from tuning import risk as _risk

@@ -15,8 +15,8 @@ import jax
 import jax.numpy as jnp
 
 from robjax import dynamics as dyn
-from robjax.control.protocol import ControlLaw, apply_gain
-from robjax.control.robust import _as_matrix, lyapunov_matrix
+from robjax.control.protocol import ControlLaw, apply_gain, gain_matrix
+from robjax.control.robust import lyapunov_matrix
 from robjax._pytree import pytree_dataclass, static_field
 
 
@@ -107,7 +107,7 @@ class AdaptiveInverseDynamics(ControlLaw):
         eps = jnp.concatenate([qt, qdt])
         P = lyapunov_matrix(gains.kp, gains.kd, gains.Q, n, q.dtype)
         v = P[n:, :] @ eps
-        Kp, Kd = _as_matrix(gains.kp, n, q.dtype), _as_matrix(gains.kd, n, q.dtype)
+        Kp, Kd = gain_matrix(gains.kp, n, q.dtype), gain_matrix(gains.kd, n, q.dtype)
         a_q = reference.qdd - Kd @ qdt - Kp @ qt
         tau = dyn.inverse_dynamics(dyn.with_inertial_parameters(self.model, theta), q, qd, a_q)
         if self.use_desired_acceleration or measurement.qdd is not None:

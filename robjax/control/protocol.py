@@ -46,6 +46,12 @@ def apply_gain(K, x):
     return K @ x if K.ndim == 2 else K * x
 
 
+def gain_matrix(K, n: int, dtype):
+    """A scalar, per-joint vector (diagonal) or full matrix gain as an n x n matrix."""
+    K = jnp.asarray(K, dtype)
+    return K if K.ndim == 2 else jnp.diag(K * jnp.ones(n, dtype))
+
+
 # fields of joint-space gains: each a scalar, a per-joint (n,) vector or an (n, n) matrix
 JOINT_GAIN_FIELDS = frozenset({"kp", "ki", "kd", "kb", "ka", "k1", "k2", "lam"})
 

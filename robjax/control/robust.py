@@ -27,21 +27,15 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 
 from robjax import dynamics as dyn
-from robjax.control.protocol import ControlLaw
+from robjax.control.protocol import ControlLaw, gain_matrix
 from robjax.linalg import lyap
 from robjax._pytree import pytree_dataclass
-
-
-def _as_matrix(K, n, dtype):
-    """A scalar, per-joint vector (diagonal) or full matrix gain as an n x n matrix."""
-    K = jnp.asarray(K, dtype)
-    return K if K.ndim == 2 else jnp.diag(K * jnp.ones(n, dtype))
 
 
 def error_state_matrices(kp, kd, n, dtype=float):
     """The seed's A = [[0, I], [−K_p, −K_d]] (2n x 2n) and B = [0; I] (2n x n)."""
     dtype = jnp.result_type(dtype)
-    Kp, Kd = _as_matrix(kp, n, dtype), _as_matrix(kd, n, dtype)
+    Kp, Kd = gain_matrix(kp, n, dtype), gain_matrix(kd, n, dtype)
     Z, I = jnp.zeros((n, n), dtype), jnp.eye(n, dtype=dtype)
     A = jnp.block([[Z, I], [-Kp, -Kd]])
     B = jnp.concatenate([Z, I], axis=0)
@@ -51,7 +45,7 @@ def error_state_matrices(kp, kd, n, dtype=float):
 def lyapunov_matrix(kp, kd, Q, n, dtype=float):
     """P solving AᵀP + PA = −Q for the error dynamics (Q scalar, 2n vector or 2n x 2n)."""
     A, _ = error_state_matrices(kp, kd, n, dtype)
-    return lyap(A, _as_matrix(Q, 2 * n, A.dtype))
+    return lyap(A, gain_matrix(Q, 2 * n, A.dtype))
 
 
 def safe_norm(v):
@@ -74,7 +68,7 @@ def ultimate_bound(kp, kd, Q, rho, epsilon, n, dtype=float):
     ends in the smallest level set of V containing that ball: ‖ε‖ ≤ sqrt(λ_max(P)/λ_min(P)) r₀.
     """
     P = lyapunov_matrix(kp, kd, Q, n, dtype)
-    Qm = _as_matrix(Q, 2 * n, P.dtype)
+    Qm = gain_matrix(Q, 2 * n, P.dtype)
     lp = jnp.linalg.eigvalsh(P)
     r0 = jnp.sqrt(rho * epsilon / (2.0 * jnp.linalg.eigvalsh(Qm)[0]))
     return jnp.sqrt(lp[-1] / lp[0]) * r0
@@ -106,7 +100,7 @@ def _robust_parts(model, gains, measurement, reference):
     P = lyapunov_matrix(gains.kp, gains.kd, gains.Q, n, q.dtype)
     v = P[n:, :] @ eps  # BᵀPε (B selects the lower block row)
     da = robust_term(v, gains.rho, gains.epsilon)
-    Kp, Kd = _as_matrix(gains.kp, n, q.dtype), _as_matrix(gains.kd, n, q.dtype)
+    Kp, Kd = gain_matrix(gains.kp, n, q.dtype), gain_matrix(gains.kd, n, q.dtype)
     a_r = reference.qdd - Kd @ qdt - Kp @ qt + da
     return a_r, da, v, eps
 

@@ -47,8 +47,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robjax.plants import LIMB_PLANE_U, LIMB_PLANE_V
-from robjax.plants._cartesian_parallel import chapter_coefficients
+from robjax.plants import LIMB_PLANE_U, LIMB_PLANE_V, chapter_coefficients
 
 _PHYSICAL_DEFAULTS = dict(platform_mass=1.5, slider_mass=0.8, link_mass=0.4, distal_mass=0.3,
                           link_com=None, link_inertia=None, g=9.81)
@@ -178,7 +177,7 @@ def write_shipped(path=None):
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from robjax.plants._cartesian_parallel import cartesian_parallel
+    from robjax.plants import cartesian_parallel
 
     out = pathlib.Path(path) if path else pathlib.Path(__file__).parents[1] / "models" / "cartesian_parallel.xml"
     out.write_text(cartesian_parallel_mjcf(cartesian_parallel()), encoding="utf-8")

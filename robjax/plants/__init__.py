@@ -16,6 +16,7 @@ from robjax.plants._cartesian_parallel import (
     LIMB_PLANE_V,
     CartesianParallel,
     cartesian_parallel,
+    chapter_coefficients,
 )
 from robjax.plants.chain import SerialChain, serial_chain
 from robjax.plants._planar import planar
@@ -26,6 +27,6 @@ from robjax.plants._single_joint import SingleJoint, single_joint
 
 __all__ = [
     "Plant", "SerialChain", "serial_chain", "planar", "puma560", "rx60", "ScalarNonlinear",
-    "scalar_nonlinear", "SingleJoint", "single_joint", "CartesianParallel", "cartesian_parallel",
+    "scalar_nonlinear", "SingleJoint", "single_joint", "CartesianParallel", "cartesian_parallel", "chapter_coefficients",
     "LIMB_PLANE_U", "LIMB_PLANE_V",
 ]

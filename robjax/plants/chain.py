@@ -32,7 +32,6 @@ friction coefficients: 14 per link, the vector ``inertial_parameters``.
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -46,6 +45,7 @@ from robjax._checks import (
     require_inertia,
     require_positive,
 )
+from robjax._pytree import pytree_dataclass, static_field
 from robjax.plants.base import Plant
 
 PARAMS_PER_LINK = 14  # m, m r (3), I_O (xx, xy, xz, yy, yz, zz), armature, Fv, Fc+, Fc-
@@ -61,16 +61,7 @@ def _transform(R, p):
     return jnp.concatenate([top, bottom], axis=0)
 
 
-@partial(
-    jax.tree_util.register_dataclass,
-    data_fields=[
-        "a", "d", "alpha", "offset", "theta", "mass", "com", "inertia", "motor_inertia",
-        "gear_ratio", "viscous", "coulomb", "gravity_vector", "payload_mass",
-        "payload_com", "payload_inertia", "base", "tool", "coulomb_width",
-    ],
-    meta_fields=["joint_types", "convention", "name"],
-)
-@dataclasses.dataclass(frozen=True)
+@pytree_dataclass
 class SerialChain(Plant):
     """Serial manipulator; see the module docstring for the model.
 
@@ -99,9 +90,9 @@ class SerialChain(Plant):
     base: jax.Array
     tool: jax.Array
     coulomb_width: jax.Array
-    joint_types: tuple = ()
-    convention: str = "standard"
-    name: str = "chain"
+    joint_types: tuple = static_field(default=())
+    convention: str = static_field(default="standard")
+    name: str = static_field(default="chain")
 
     # ------------------------------------------------------------------ basics
     @property
@@ -443,7 +434,7 @@ def validate_chain(chain: SerialChain) -> None:
     # Symmetric positive semi-definite is required; the triangle inequality is not, because
     # published data violate it (Puma 560 link 3: 0.0125 + 0.066 < 0.086, Armstrong 1986).
     # ``triangle_inequality_violations`` reports it; fitted models (RX-60) enforce it.
-    require_inertia("inertia", chain.inertia, triangle=False)
+    require_inertia("inertia", chain.inertia, triangle=False, mass=chain.mass)
     require_positive("motor_inertia", chain.motor_inertia, strict=False)
     require_positive("viscous", chain.viscous, strict=False)
     require_positive("payload_mass", chain.payload_mass, strict=False)

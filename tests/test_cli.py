@@ -1,0 +1,201 @@
+"""robjax-tune / robjax-montecarlo command lines (tuning.cli, tuning.config): a fuzz of bad
+inputs (exit 2, one line on stderr, never a traceback), SIGKILL mid-run + --resume giving
+bitwise the uninterrupted gains, and the default job's configuration and a tiny override of it."""
+import json
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tuning import cli, config
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TUNE = os.path.join(ROOT, "scripts", "robjax_tune.py")
+TINY = """plant = "single_joint"
+controller = "pd"
+uncertainty = "M=scale:0.8:1.2,b=scale:0.5:2.0"
+samples = 4
+heldout = 4
+iters = {iters}
+[trajectory]
+q0 = 0.0
+qf = 1.0
+duration = 0.5
+dt = 0.01
+steps = 60
+[tuning]
+checkpoint_every = 1
+"""
+
+
+def _write(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return str(p)
+
+
+def _bad_cases(tmp_path):
+    """(argv, word the one-line message must contain)."""
+    out = str(tmp_path / "o")
+    blocker = _write(tmp_path, "afile", "x")
+    done = tmp_path / "done"
+    done.mkdir()
+    (done / "result.json").write_text("{}")
+    tiny = _write(tmp_path, "tiny.toml", TINY.format(iters=2))
+    w = lambda name, text: _write(tmp_path, name, text)  # noqa: E731
+    return [
+        ([w("m1.toml", "samples = [1,\n")], "malformed TOML"),
+        ([w("m2.toml", "plant = rx60\n")], "malformed TOML"),
+        ([w("t1.toml", 'samples = "ten"\n')], "samples"),
+        ([w("t2.toml", "iters = 2.5\n")], "iters"),
+        ([w("t3.toml", "resume = 1\n")], "resume"),
+        ([w("t4.toml", "[trajectory]\ndt = \"fast\"\n")], "trajectory.dt"),
+        ([w("t5.toml", "trajectory = 3\n")], "trajectory"),
+        ([w("u1.toml", "smaples = 3\n")], "smaples"),
+        ([w("u2.toml", "[tuning]\nlearning_rate = 0.1\n")], "tuning.learning_rate"),
+        ([w("r1.toml", "[tuning]\nrisk_alpha = 1.0\n")], "tuning.risk_alpha"),
+        ([w("r2.toml", "[trajectory]\ndt = 0\n")], "trajectory.dt"),
+        ([tiny, "--samples", "-3", "--out", out], "samples"),
+        ([tiny, "--samples", "three"], "--samples"),
+        ([tiny, "--iters", "-1", "--out", out], "iters"),
+        ([tiny, "--plant", "r2d2", "--out", out], "plant"),
+        ([tiny, "--controller", "pid,fuzzy", "--out", out], "controller"),
+        ([tiny, "--backend", "gpu", "--out", out], "backend"),
+        ([tiny, "--uncertainty", "mass", "--out", out], "uncertainty"),
+        ([tiny, "--uncertainty", "M=wiggle:0:1", "--out", out], "uncertainty"),
+        ([tiny, "--uncertainty", "M=scale:a:b", "--out", out], "uncertainty"),
+        ([tiny, "--uncertainty", "M=scale:1.3:0.7", "--out", out], "uncertainty"),
+        ([tiny, "--uncertainty", "M=scale:0:2", "--out", out], "uncertainty"),  # reaches 0
+        ([tiny, "--uncertainty", "link_mass=scale:0.7:1.3", "--out", out], "uncertainty"),  # not a field
+        ([tiny, "--devices", "64", "--out", out], "devices"),
+        ([w("q.toml", TINY.format(iters=2).replace("q0 = 0.0", "q0 = [0.0, 1.0]"))], "trajectory.q0"),
+        ([str(tmp_path / "missing.toml")], "no such file"),
+        ([str(tmp_path)], "directory"),
+        ([tiny, "--out", os.path.join(blocker, "sub")], "out"),  # unwritable (under a file)
+        ([tiny, "--out", str(done)], "--force"),  # existing output
+        ([tiny, "--resume", "--force", "--out", out], "resume"),
+        ([tiny, "--frobnicate"], "frobnicate"),
+        ([tiny, "extra.toml"], "unrecognized"),
+    ]
+
+
+def test_bad_inputs_exit_2_with_one_line(tmp_path, capsys):
+    cases = _bad_cases(tmp_path)
+    assert len(cases) >= 15
+    for argv, word in cases:
+        rc = cli.tune_main(argv)
+        err = capsys.readouterr().err
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert rc == 2, (argv, err)
+        assert len(lines) == 1, (argv, err)
+        assert "Traceback" not in err and word in lines[0], (argv, lines[0])
+        assert lines[0].startswith("robjax-tune: error: ")
+    assert not os.path.exists(tmp_path / "o" / "result.json")
+
+
+@pytest.mark.parametrize("argv, word", [
+    ([], "gains"),
+    (["--gains", "nope.json"], "no such file"),
+    (["--gains", "{cfg}"], "not JSON"),
+    (["--gains", "{json}"], "not a robjax-tune"),
+    (["--gains", "{json}", "--chunk", "0"], "chunk"),
+    (["--gains", "{json}", "--samples", "-1"], "samples"),
+])
+def test_montecarlo_bad_inputs(tmp_path, capsys, argv, word):
+    cfg = _write(tmp_path, "c.toml", "a = 1\n")
+    js = _write(tmp_path, "r.json", json.dumps({"kind": "other"}))
+    argv = [a.format(cfg=cfg, json=js) for a in argv]
+    rc = cli.montecarlo_main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and word in err and "Traceback" not in err
+
+
+def test_subprocess_bad_config_one_line(tmp_path):
+    bad = _write(tmp_path, "bad.toml", "samples = -4\n")
+    p = subprocess.run([sys.executable, TUNE, bad], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0 and "samples" in p.stderr and "Traceback" not in p.stderr
+
+
+# ----------------------------------------------------------------------------- kill + resume
+def _tuned(out):
+    with open(os.path.join(out, "result.json")) as f:
+        return json.load(f)["controllers"]["pd"]["tuned"]["gains"]
+
+
+def test_sigkill_then_resume_gives_the_uninterrupted_gains(tmp_path):
+    iters = 400
+    cfg = _write(tmp_path, "k.toml", TINY.format(iters=iters))
+    ref_out, kill_out = str(tmp_path / "ref"), str(tmp_path / "kill")
+    ckpt = os.path.join(kill_out, "pd", "checkpoint", "tune_state.pkl")
+    proc = subprocess.Popen([sys.executable, TUNE, cfg, "--out", kill_out],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    it, deadline = 0, time.time() + 150
+    try:
+        while time.time() < deadline and proc.poll() is None:
+            if os.path.exists(ckpt):
+                try:
+                    with open(ckpt, "rb") as f:
+                        it = pickle.load(f)["it"]
+                except (EOFError, pickle.UnpicklingError, OSError):
+                    it = 0
+                if it >= 10:
+                    break
+            time.sleep(0.01)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert 10 <= it < iters, f"killed at iteration {it}"
+    assert not os.path.exists(os.path.join(kill_out, "result.json"))
+    assert cli.tune_main([cfg, "--out", kill_out]) == 2  # existing output, no --resume/--force
+    assert cli.tune_main([cfg, "--out", kill_out, "--resume"]) == 0
+    assert cli.tune_main([cfg, "--out", ref_out]) == 0
+    assert _tuned(kill_out) == _tuned(ref_out)  # bitwise (floats round-trip through JSON)
+    with open(os.path.join(kill_out, "result.json")) as f:
+        assert json.load(f)["controllers"]["pd"]["solver"]["iterations_run"] == iters
+
+
+# ----------------------------------------------------------------------------- default job
+def test_default_config_parses_and_round_trips(tmp_path):
+    cfg = config.default_config()
+    assert cfg["plant"] == "rx60" and cfg["controller"] == ["computed_torque", "pid"]
+    assert cfg["out"] == "out"
+    spec = config.to_spec(cfg["uncertainty"])
+    assert [p.field for p in spec.perturbations] == ["mass", "payload_mass"]
+    assert spec.perturbations[0].also == ("inertia",)
+    p = _write(tmp_path, "rt.toml", config.dumps_toml(cfg))
+    assert config.load_tune_config(p) == cfg
+    assert config.parse_spec("none") == [] and config.parse_spec("") == []
+    it = config.parse_spec("M=normal:1:0.1, b=add:0:0.1:log_uniform:shared")
+    assert it[0]["op"] == "set" and it[0]["distribution"] == "normal"
+    assert it[1]["op"] == "add" and it[1]["shared"] and it[1]["distribution"] == "log_uniform"
+
+
+def test_default_job_tiny_override_writes_documented_outputs(tmp_path):
+    """The default job (both controllers, its uncertainty and trajectory) with a tiny budget;
+    planar(2) stands in for the RX-60, whose XLA compile alone takes minutes on 2 cores."""
+    out = str(tmp_path / "job")
+    rc = cli.tune_main(["--iters", "2", "--samples", "2", "--heldout", "2", "--steps", "40",
+                        "--plant", "planar2", "--out", out])
+    assert rc == 0
+    with open(os.path.join(out, "result.json")) as f:
+        res = json.load(f)
+    assert res["config"]["iters"] == 2 and res["config"]["trajectory"]["steps"] == 40
+    assert set(res["controllers"]) == {"computed_torque", "pid"}
+    for c, d in res["controllers"].items():
+        for label in ("analytic", "tuned"):
+            h = d[label]["heldout"]
+            for key in ("cvar", "stable_fraction", "mean", "worst", "n"):
+                assert key in h, (c, label, key)
+            assert 0.0 <= h["stable_fraction"] <= 1.0
+            assert set(d[label]["poles"]) >= {"real", "imag", "damping", "natural_frequency"}
+            assert d[label]["gains"]["kp"]
+        for fig in d["figures"].values():
+            assert os.path.getsize(os.path.join(out, fig)) > 0
+    assert "CVaR" in open(os.path.join(out, "report.md")).read()
+    assert config.load_tune_config(os.path.join(out, "config.toml")) == res["config"]
+    assert cli.tune_main(["--iters", "2", "--plant", "planar2", "--out", out]) == 2  # no overwrite
