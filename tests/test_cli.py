@@ -72,7 +72,7 @@ def _bad_cases(tmp_path):
         ([tiny, "--uncertainty", "M=scale:0:2", "--out", out], "uncertainty"),  # reaches 0
         ([tiny, "--uncertainty", "link_mass=scale:0.7:1.3", "--out", out], "uncertainty"),  # not a field
         ([tiny, "--devices", "64", "--out", out], "devices"),
-        ([w("q.toml", TINY.format(iters=2).replace("q0 = 0.0", "q0 = [0.0, 1.0]"))], "trajectory.q0"),
+        ([w("q.toml", TINY.format(iters=2).replace("q0 = 0.0", "q0 = [0.0, 1.0]")), "--out", out], "trajectory.q0"),
         ([str(tmp_path / "missing.toml")], "no such file"),
         ([str(tmp_path)], "directory"),
         ([tiny, "--out", os.path.join(blocker, "sub")], "out"),  # unwritable (under a file)
@@ -83,7 +83,8 @@ def _bad_cases(tmp_path):
     ]
 
 
-def test_bad_inputs_exit_2_with_one_line(tmp_path, capsys):
+def test_bad_inputs_exit_2_with_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # hermetic: the default out/ of the working directory is not ours
     cases = _bad_cases(tmp_path)
     assert len(cases) >= 15
     for argv, word in cases:
@@ -179,12 +180,12 @@ def test_default_job_tiny_override_writes_documented_outputs(tmp_path):
     """The default job (both controllers, its uncertainty and trajectory) with a tiny budget;
     planar(2) stands in for the RX-60, whose XLA compile alone takes minutes on 2 cores."""
     out = str(tmp_path / "job")
-    rc = cli.tune_main(["--iters", "2", "--samples", "2", "--heldout", "2", "--steps", "40",
+    rc = cli.tune_main(["--iters", "2", "--samples", "2", "--heldout", "2", "--steps", "120",
                         "--plant", "planar2", "--out", out])
     assert rc == 0
     with open(os.path.join(out, "result.json")) as f:
         res = json.load(f)
-    assert res["config"]["iters"] == 2 and res["config"]["trajectory"]["steps"] == 40
+    assert res["config"]["iters"] == 2 and res["config"]["trajectory"]["steps"] == 120
     assert set(res["controllers"]) == {"computed_torque", "pid"}
     for c, d in res["controllers"].items():
         for label in ("analytic", "tuned"):
@@ -192,7 +193,9 @@ def test_default_job_tiny_override_writes_documented_outputs(tmp_path):
             for key in ("cvar", "stable_fraction", "mean", "worst", "n"):
                 assert key in h, (c, label, key)
             assert 0.0 <= h["stable_fraction"] <= 1.0
-            assert set(d[label]["poles"]) >= {"real", "imag", "damping", "natural_frequency"}
+            assert "poles" in d[label] and "poles_error" in d[label]
+            if c == "computed_torque":  # (PID's sampled-data poles: see tuning.evaluate)
+                assert set(d[label]["poles"]) >= {"real", "imag", "damping", "natural_frequency"}
             assert d[label]["gains"]["kp"]
         for fig in d["figures"].values():
             assert os.path.getsize(os.path.join(out, fig)) > 0

@@ -155,7 +155,9 @@ def test_vmap_over_plants_and_float32():
     q32 = q.astype(jnp.float32)
     out = jax.jit(dyn.forward_dynamics)(p32, q32, q32, q32)
     assert out.dtype == jnp.float32
-    np.testing.assert_allclose(out, ref[2], rtol=2e-3, atol=2e-3 * np.abs(ref[2]).max())
+    with dyn.fast_path(False):
+        nominal = dyn.forward_dynamics(plant, q, q, q)
+    np.testing.assert_allclose(out, nominal, rtol=2e-3, atol=2e-3 * np.abs(nominal).max())
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 5, 7, 8])

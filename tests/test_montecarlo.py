@@ -29,10 +29,12 @@ def test_chunks_written_as_it_goes_and_resume(tmp_path, capsys):
     mc = str(tmp_path / "mc")
     chunks = os.path.join(mc, "chunks")
     seen = []
+    first_pass = True
 
     def on_chunk(i, path):  # when chunk i is reported it is on disk, the later ones are not
         assert os.path.exists(path)
-        assert not os.path.exists(os.path.join(chunks, f"chunk_{i + 1:05d}.npz"))
+        if first_pass:
+            assert not os.path.exists(os.path.join(chunks, f"chunk_{i + 1:05d}.npz"))
         with open(os.path.join(mc, "manifest.json")) as f:
             assert i in json.load(f)["completed"]
         seen.append(i)
@@ -51,6 +53,7 @@ def test_chunks_written_as_it_goes_and_resume(tmp_path, capsys):
     mtimes = {i: os.stat(os.path.join(chunks, f"chunk_{i:05d}.npz")).st_mtime_ns for i in (0, 2)}
     os.unlink(os.path.join(chunks, "chunk_00001.npz"))
     seen.clear()
+    first_pass = False
     assert cli.montecarlo_main(["--gains", gains, "--samples", "10", "--chunk", "4", "--out", mc]) == 2
     assert "--resume" in capsys.readouterr().err
     s2 = montecarlo.run(dict(base, resume=True), on_chunk=on_chunk)

@@ -155,9 +155,6 @@ def build_problem(cfg: dict, controller: str, *, n_train=None, n_heldout=None, u
     n = int(plant.dof)
     q0 = _joint_vector("trajectory.q0", tr["q0"], n)
     qf = _joint_vector("trajectory.qf", tr["qf"], n)
-    if tr["steps"] * tr["dt"] < tr["duration"] * 0.5:
-        raise ConfigError(f"trajectory.steps: the horizon steps*dt = {tr['steps'] * tr['dt']:.3g} s "
-                          f"covers less than half the move (duration {tr['duration']} s)")
     task = tuning.Task(traj.quintic(q0, qf, tr["duration"]), (q0 + tr["offset"], jnp.zeros(n)))
     spec_text = cfg["uncertainty"] if uncertainty is None else uncertainty
     spec = to_spec(spec_text)
@@ -349,9 +346,11 @@ def _run_tune(cfg: dict) -> int:
         from tuning.result import encode
         summary[c] = dict(
             analytic=dict(gains=gains_dict(res.gains_initial), heldout=heldout_summary(v["baseline"]),
-                          poles=v["baseline"].get("nominal_poles"), encoded=encode(res.gains_initial)),
+                          poles=v["baseline"].get("nominal_poles"),
+                          poles_error=v["baseline"].get("poles_error"), encoded=encode(res.gains_initial)),
             tuned=dict(gains=gains_dict(res.gains), heldout=heldout_summary(v["tuned"]),
-                       poles=v["tuned"].get("nominal_poles"), encoded=encode(res.gains)),
+                       poles=v["tuned"].get("nominal_poles"),
+                       poles_error=v["tuned"].get("poles_error"), encoded=encode(res.gains)),
             margin=v["margin"], messages=res.messages, figures=figs,
             solver={k: res.solver[k] for k in ("iterations_run", "rollouts", "wall_s", "compile_s")},
             loss=res.loss)

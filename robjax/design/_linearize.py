@@ -91,8 +91,8 @@ def closed_loop_matrix(plant, law, gains, q_eq, reference=None, law_state=None):
 
 def sampled_closed_loop(plant, law, gains, q_eq, *, dt, control_every=1, reference=None, law_state=None):
     """Jacobian Phi of the sampled-data closed loop over one control period T = dt * control_every
-    (law state included, RK4 inner steps of :func:`robjax.integrators.step`), and the equivalent continuous poles log(eig Phi) / T.
-    Returns (Phi, poles)."""
+    (law state included, RK4 inner steps of :func:`robjax.integrators.step`), and the equivalent continuous poles log(eig Phi) / T
+    (dead-beat modes, eig = 0, at the finite log(eps²) / T).  Returns (Phi, poles)."""
     q_eq = jnp.asarray(q_eq)
     n = q_eq.shape[0]
     ref = _at_rest_reference(q_eq, reference)
@@ -100,18 +100,26 @@ def sampled_closed_loop(plant, law, gains, q_eq, *, dt, control_every=1, referen
     s0 = law.init(gains, meas0) if law_state is None else law_state
     s_flat, unravel = ravel_pytree(s0)
 
+    T = dt * control_every
+
     def period(z):
+        # the law state starts at t = 0 and is sampled at t = T, so integral action integrates
+        # over the period (laws keep time only as differences t - t_prev); the stored sample
+        # time t' = T does not depend on z, a dead-beat mode of Phi
         q, qd, s = z[:n], z[n:2 * n], unravel(z[2 * n:])
-        tau, s = law.step(gains, s, Measurement(t=0.0, q=q, qd=qd), ref)
+        tau, s = law.step(gains, s, Measurement(t=T, q=q, qd=qd), ref)
         for _ in range(control_every):
             q, qd = integrators.step(lambda q, qd: dyn.forward_dynamics(plant, q, qd, tau), q, qd, dt, "rk4")
         return jnp.concatenate([q, qd, ravel_pytree(s)[0]])
 
     z0 = jnp.concatenate([q_eq, jnp.zeros_like(q_eq), s_flat])
     Phi = jax.jacfwd(period)(z0)
-    T = dt * control_every
-    poles = jnp.log(jnp.linalg.eigvals(Phi).astype(jnp.result_type(1j * Phi.dtype.type(1)))) / T
-    return Phi, poles
+    lam = jnp.linalg.eigvals(Phi).astype(jnp.result_type(1j * Phi.dtype.type(1)))
+    # a dead-beat mode (lambda = 0: e.g. a law state overwritten every period, such as the
+    # time of the last sample) decays infinitely fast; report it at log(eps^2)/T (finite)
+    floor = jnp.finfo(Phi.dtype).eps ** 2
+    lam = jnp.where(jnp.abs(lam) > floor, lam, floor)
+    return Phi, jnp.log(lam) / T
 
 
 class PoleSummary(NamedTuple):
