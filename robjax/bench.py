@@ -47,7 +47,7 @@ DT = 1e-3
 def config(quick: bool, platform_name: str) -> dict:
     if quick:
         return dict(
-            robots=["planar2", "puma560"], cases=[("planar2", "PD", "float32", 16), ("puma560", "PD", "float32", 16)],
+            robots=["planar2"], cases=[("planar2", "PD", "float32", 16)], heavy_robot="planar2",
             steps=20, repeats=1, reference_cases=[("planar2", "PD", "float32", 16)],
             mjx_robots=["planar2"], mjx_batches=[16], numpy_samples=2, numpy_steps=20,
             mujoco_samples=2, rollout_batch=16, grad_batch=16, grad_steps=20,
@@ -62,7 +62,7 @@ def config(quick: bool, platform_name: str) -> dict:
     cases += [(r, "PD", "float64", B) for r in robots for B in batches]
     cases += [("planar2", "PD", "float32", 16), ("puma560", "PD", "float32", 16)] if gpu else []
     return dict(
-        robots=robots, cases=cases, steps=200, repeats=3 if not gpu else 2,
+        robots=robots, cases=cases, steps=200, repeats=3 if not gpu else 2, heavy_robot="puma560",
         reference_cases=[("planar2", "PD", "float32", 16), ("puma560", "PD", "float32", 16),
                          ("puma560", "PD", "float32", 4096 if not gpu else 16384)],
         mjx_robots=["planar2", "puma560"], mjx_batches=[16, 1024, 16384] if gpu else [16, 256],
@@ -605,17 +605,18 @@ def run(quick: bool = False, log=print, save=lambda res: None) -> dict:
 
     save(res)
     save(res)
-    for robot in ("planar2", "puma560"):
+    for robot in sorted({"planar2", cfg["heavy_robot"]}):
         g = attempt(f"gradients {robot}", lambda: measure_gradients(robot, cfg["grad_batch"], cfg["grad_steps"], cfg["repeats"]))
         if g:
             res["gradients"].append(g)
             log(f"gradients {robot}: rev/fwd {g['reverse_over_forward']:.2f}, fwd-mode/fwd {g['forward_mode_over_forward']:.2f}")
     for fast in (True, False) if cfg["compile_plain"] else (True,):
-        c = attempt(f"compile puma fast={fast}", lambda: measure_compile("puma560", 16, cfg["compile_steps"], fast))
+        c = attempt(f"compile {cfg['heavy_robot']} fast={fast}",
+                    lambda: measure_compile(cfg["heavy_robot"], 16, cfg["compile_steps"], fast))
         if c:
             res["compile"].append(c)
-            log(f"compile puma560 PD rollout+grad fast={fast}: {c['rollout_plus_gradient_first_call_s']:.2f} s")
-    m = attempt("memory", lambda: measure_memory("puma560", 16, cfg["memory_horizons"], cfg["checkpoint_every"]))
+            log(f"compile {cfg['heavy_robot']} PD rollout+grad fast={fast}: {c['rollout_plus_gradient_first_call_s']:.2f} s")
+    m = attempt("memory", lambda: measure_memory(cfg["heavy_robot"], 16, cfg["memory_horizons"], cfg["checkpoint_every"]))
     res["memory"] = m or []
     save(res)
     for robot, law, dt, B in cfg["cases"]:

@@ -17,11 +17,13 @@ from __future__ import annotations
 
 import contextlib
 
+import jax
+
 import jax.numpy as jnp
 from jax.scipy.linalg import cho_factor, cho_solve
 
 from robjax import _ldlt
-from robjax._checks import check_vector
+from robjax._checks import check_vector, is_concrete
 from robjax.plants import _unrolled
 from robjax.plants.chain import SerialChain
 
@@ -29,11 +31,14 @@ _FAST = [True]
 
 
 @contextlib.contextmanager
-def fast_path(enabled: bool = True):
-    """Trace-time switch of the fast path (module docstring).  It acts when a function is
+def fast_path(enabled=True):
+    """Trace-time switch of the fast path (module docstring): True (default: concrete
+    plants), False (never) or "always" (traced plants too).  It acts when a function is
     traced: wrap the first call of a jitted function, not later cached calls."""
+    if enabled not in (True, False, "always"):
+        raise ValueError(f"enabled must be True, False or 'always', got {enabled!r}")
     old = _FAST[0]
-    _FAST[0] = bool(enabled)
+    _FAST[0] = enabled
     try:
         yield
     finally:
@@ -45,7 +50,14 @@ def fast_path_enabled() -> bool:
 
 
 def _chain(plant) -> bool:
-    return _FAST[0] and isinstance(plant, SerialChain)
+    """The unrolled path serves a serial chain whose parameters are concrete (closed over:
+    constants folded, zeros pruned).  A traced plant (a vmapped batch of samples, a jit
+    argument, a parameter gradient) takes the reference path unless ``fast_path("always")``:
+    there the unrolled graph's derivatives compile about 4x slower and run up to 20x slower
+    (Puma, batch 16, 200 steps: gradient 1.7 s vs 74 ms) for a 1.7x faster forward pass."""
+    if not _FAST[0] or not isinstance(plant, SerialChain):
+        return False
+    return _FAST[0] == "always" or all(is_concrete(x) for x in jax.tree.leaves(plant))
 
 
 def _v(plant, name, x):

@@ -82,10 +82,11 @@ def test_values_match_reference(name):
     plant = PLANTS[name]
     x = _states(plant.dof)
     constant = jax.jit(lambda *a: _all(plant, *a))
-    traced = jax.jit(_all)
-    fast_c, fast_t = constant(*x), traced(plant, *x)
-    with dyn.fast_path(False):
-        ref = jax.jit(_all)(plant, *x)
+    fast_c = constant(*x)
+    with dyn.fast_path("always"):  # by default a traced plant takes the reference path
+        fast_t = jax.jit(lambda p, *a: _all(p, *a))(plant, *x)
+    with dyn.fast_path(False):  # a fresh function: jit's cache does not see the switch
+        ref = jax.jit(lambda p, *a: _all(p, *a))(plant, *x)
     _close(fast_c, ref, "constant plant")
     _close(fast_t, ref, "traced plant")
 
@@ -116,9 +117,10 @@ def test_gradients_match_reference(name):
     """Reverse mode with respect to the state and every plant parameter."""
     plant = PLANTS[name]
     q, qd, qdd = (x[0] for x in _states(plant.dof))
-    fast = jax.jit(_grads)(plant, q, qd, qdd)
-    with dyn.fast_path(False):
-        ref = jax.jit(_grads)(plant, q, qd, qdd)
+    with dyn.fast_path("always"):  # the unrolled derivatives, also for a traced plant
+        fast = jax.jit(lambda *a: _grads(*a))(plant, q, qd, qdd)
+    with dyn.fast_path(False):  # a fresh function: jit's cache does not see the switch
+        ref = jax.jit(lambda *a: _grads(*a))(plant, q, qd, qdd)
     for fn in GRAD_FUNCS:
         leaves_f, leaves_r = jax.tree.leaves(fast[fn]), jax.tree.leaves(ref[fn])
         _close(dict(enumerate(leaves_f)), dict(enumerate(leaves_r)), fn)
@@ -147,7 +149,8 @@ def test_vmap_over_plants_and_float32():
     masses = plant.mass[None] * jnp.linspace(0.8, 1.2, 4)[:, None]
     batch = jax.vmap(lambda m: dataclasses.replace(plant, mass=m))(masses)
     q = jnp.linspace(-1.0, 1.0, 6)
-    fast = jax.vmap(lambda p: dyn.forward_dynamics(p, q, q, q))(batch)
+    with dyn.fast_path("always"):
+        fast = jax.vmap(lambda p: dyn.forward_dynamics(p, q, q, q))(batch)
     with dyn.fast_path(False):
         ref = jax.vmap(lambda p: dyn.forward_dynamics(p, q, q, q))(batch)
     np.testing.assert_allclose(fast, ref, atol=1e-10 * (1 + np.abs(ref).max()))
