@@ -108,17 +108,16 @@ def masked_max(x, mask):
 
 
 def masked_cvar(x, mask, alpha: float = 0.9):
-    """CVaR_α over the real samples: the mean of the worst ceil((1 − α) n) of them (the
-    convention of :func:`robjax.metrics.cvar`); padded entries sort below every real one."""
+    """CVaR_α over the real samples: the mean of the worst k of them, k from the real count n
+    by the rule of :func:`robjax.metrics.cvar`; padded entries sort below every real one.
+    ``mask`` may be traced."""
     if not 0.0 <= alpha < 1.0:
         raise ValueError(f"alpha must be in [0, 1), got {alpha}")
-    n = int(np.sum(np.asarray(mask))) if not isinstance(mask, jax.core.Tracer) else None
-    if n is None:
-        raise ValueError("masked_cvar needs a concrete mask (the sample count is static)")
-    k = max(1, int(math.ceil((1.0 - alpha) * n - 1e-9)))
+    n = jnp.sum(mask)
+    k = jnp.maximum(1, jnp.ceil(jnp.round((1.0 - alpha) * n, 9)))
     low = jnp.min(jnp.where(mask, x, jnp.inf)) - 1.0  # finite: keeps the sort's gradient finite
-    top = jnp.sort(jnp.where(mask, x, low))[::-1][:k]
-    return jnp.mean(top)
+    top = jnp.sort(jnp.where(mask, x, low))[::-1]
+    return jnp.sum(jnp.where(jnp.arange(top.shape[0]) < k, top, 0.0)) / k
 
 
 _REDUCE = {"mean": masked_mean, "max": masked_max}
@@ -154,20 +153,10 @@ def monte_carlo_summary(fn, batch, *, mesh: Mesh | None = None, devices=None, al
         v = jax.vmap(fn)(b)
         finite = jnp.isfinite(v) & mask
         safe = jnp.where(finite, v, 0.0)
-        return dict(mean=masked_mean(safe, finite), cvar=_cvar_dynamic(safe, finite, alpha),
+        return dict(mean=masked_mean(safe, finite), cvar=masked_cvar(safe, finite, alpha),
                     max=masked_max(safe, finite), nonfinite=jnp.sum(mask & ~jnp.isfinite(v)))
 
     return jax.tree.map(lambda x: x.item(), run(shard_samples(padded, mesh)))
-
-
-def _cvar_dynamic(x, mask, alpha):
-    """CVaR with a traced mask (the tail count from the mask's sum, ceil((1 − α) n))."""
-    n = jnp.sum(mask)
-    k = jnp.maximum(1, jnp.ceil((1.0 - alpha) * n - 1e-9)).astype(jnp.int32)
-    low = jnp.min(jnp.where(mask, x, jnp.inf)) - 1.0
-    top = jnp.sort(jnp.where(mask, x, low))[::-1]
-    take = jnp.arange(top.shape[0]) < k
-    return jnp.sum(jnp.where(take, top, 0.0)) / k
 
 
 def value_and_grad_over_samples(loss_per_sample, params, batch, *, reduce: str = "mean",

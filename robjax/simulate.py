@@ -127,13 +127,6 @@ def _accel(plant, act, q, qd, tau):
     return solve_spd(M, tau - dyn.bias(plant, q, qd))
 
 
-def _integrate(plant, act, q, qd, tau_fn, h, method):
-    """One plant step by :func:`robjax.integrators.step`; ``tau_fn(qd)`` gives the joint
-    torque (it depends on qd only through the motor's back-EMF and friction when an
-    actuator is in the loop)."""
-    return integrators.step(lambda q, qd: _accel(plant, act, q, qd, tau_fn(qd)), q, qd, h, method)
-
-
 def disturbance_key(key):
     """The key :func:`simulate` derives from its ``key`` for the torque disturbance, so that
     ``band_limited_noise(disturbance_key(key), ...)`` reproduces a rollout's disturbance."""

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from robjax import design
+from robjax import design, integrators
 from robjax import simulate as sim
 from robjax import trajectory as tr
 from robjax.actuators import dc_motor
@@ -52,7 +52,8 @@ def closed_loop_eigs(law, gains, dt, every=1):
         v = v * jnp.ones(1)
         for _ in range(every):
             tau_fn = lambda w, cur=cur: sim._actuator_torque(ACT, cur, v, w)  # noqa: E731
-            qn, qdn = sim._integrate(PLANT, ACT, q, qd, tau_fn, dt, "rk4")
+            qn, qdn = integrators.step(lambda q, qd, tau_fn=tau_fn: sim._accel(PLANT, ACT, q, qd, tau_fn(qd)),
+                                       q, qd, dt, "rk4")
             cur = sim._advance_current(ACT, cur, v, qd, dt)
             q, qd = qn, qdn
         return jax.flatten_util.ravel_pytree((q, qd, cur, s))[0]

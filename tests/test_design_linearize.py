@@ -10,6 +10,7 @@ import pytest
 from robjax import design, dynamics as dyn, plants, trajectory
 from robjax.control.protocol import ControlLaw, control_law
 from robjax.simulate import simulate
+from _shared import _PID
 
 
 @control_law
@@ -31,19 +32,6 @@ class _PDGravity(ControlLaw):
     def step(self, gains, state, m, r):
         kp, kd = gains
         return kp * (r.q - m.q) - kd * m.qd + dyn.gravity(self.model, m.q), state
-
-
-@control_law
-class _PID(ControlLaw):
-    """PID with the integral as explicit state, Euler-integrated every control period dt=1e-3."""
-
-    def init(self, gains, m):
-        return jnp.zeros_like(m.q)
-
-    def step(self, gains, s, m, r):
-        kp, kd, ki = gains
-        e = r.q - m.q
-        return kp * e - kd * m.qd + ki * s, s + 1e-3 * e
 
 
 def test_computed_torque_poles_are_roots_of_error_polynomial():

@@ -9,20 +9,7 @@ import pytest
 from robjax import dynamics as dyn
 from robjax import plants
 from robjax.plants.base import Plant
-
-
-def scara_modified():
-    """An RRP arm in modified DH (Craig), to exercise prismatic joints and that convention."""
-    return plants.serial_chain(
-        a=[0.0, 0.4, 0.35], d=[0.3, 0.0, 0.0], alpha=[0.0, 0.0, np.pi], joint_types="RRP",
-        convention="modified", mass=[3.0, 2.0, 1.0],
-        com=[[0.2, 0.01, 0.0], [0.15, 0.0, 0.02], [0.0, 0.0, -0.1]],
-        inertia=[[0.02, 0.03, 0.04, 0.001, 0.0, 0.002], [0.01, 0.02, 0.02, 0.0, 0.001, 0.0],
-                 [0.005, 0.005, 0.001, 0.0, 0.0, 0.0]],
-        motor_inertia=[1e-4, 1e-4, 1e-4], gear_ratio=[50.0, -40.0, 20.0],
-        viscous=[1e-3, 1e-3, 1e-3], coulomb=[[0.1, -0.1], [0.05, -0.08], [0.2, -0.2]],
-        payload_mass=0.5, payload_com=[0.0, 0.0, 0.05], name="scara",
-    )
+from _shared import scara_modified
 
 
 PLANTS = {

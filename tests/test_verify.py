@@ -10,6 +10,7 @@ import pytest
 from robjax import design, dynamics as dyn, metrics, plants, trajectory
 from robjax.control.protocol import ControlLaw, control_law
 from robjax.simulate import simulate
+from _shared import _PID
 
 
 @control_law
@@ -27,19 +28,6 @@ class _Constant(ControlLaw):
 
     def step(self, gains, state, m, r):
         return jnp.broadcast_to(gains, m.q.shape), state
-
-
-@control_law
-class _PID(ControlLaw):
-    """PID with the integral as explicit state, Euler-integrated every control period dt=1e-3."""
-
-    def init(self, gains, m):
-        return jnp.zeros_like(m.q)
-
-    def step(self, gains, s, m, r):
-        kp, kd, ki = gains
-        e = r.q - m.q
-        return kp * e - kd * m.qd + ki * s, s + 1e-3 * e
 
 
 def _offset_equilibrium(kp, q_d, mgr):

@@ -3,7 +3,7 @@
     mean         (1/n) Σ x_i
     cvar(α)      CVaR_α = mean of the worst (1 − α) fraction: (1/k) Σ_{i ≤ k} x_(i), x sorted
                  descending, k = ceil((1 − α) n)  (Rockafellar & Uryasev; α = 0.9 keeps the
-                 worst 10 %)
+                 worst 10 %; :func:`robjax.metrics.cvar`)
     smooth_max(T) T log((1/n) Σ exp(x_i / T)), between the mean (T → ∞) and max (T → 0)
     chance(c, T) smooth P(x > c) = (1/n) Σ sigmoid((x_i − c) / T)
     worst        max_i x_i
@@ -13,10 +13,11 @@ Each is a frozen dataclass with ``__call__`` and ``to_dict`` (stored in a Result
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp
+
+from robjax import metrics
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,9 +41,7 @@ class CVaR:
             raise ValueError(f"risk: cvar alpha must be in [0, 1), got {self.alpha}")
 
     def __call__(self, x):
-        x = jnp.ravel(x)
-        k = max(1, math.ceil(round((1.0 - self.alpha) * x.shape[0], 9)))
-        return jnp.mean(jnp.sort(x)[::-1][:k])
+        return metrics.cvar(x, self.alpha)
 
     def to_dict(self):
         return {"name": "cvar", "alpha": self.alpha}
