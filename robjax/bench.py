@@ -52,7 +52,8 @@ def config(quick: bool, platform_name: str) -> dict:
             mjx_robots=["planar2"], mjx_batches=[16], numpy_samples=2, numpy_steps=20,
             mujoco_samples=2, rollout_batch=16, grad_batch=16, grad_steps=20,
             memory_horizons=[20], checkpoint_every=10, compile_steps=20, compile_plain=False,
-            hand_batches=[16], hand_steps=20, extra=[],
+            hand_batches=[16], hand_steps=20, extra=[], profile_batches=[16],
+            unroll_cases=[("planar2", 16, 20, (1, 4))],
         )
     gpu = platform_name != "cpu"
     batches = [1024, 16384, 1 << 20] if gpu else [16, 256, 4096]
@@ -65,13 +66,17 @@ def config(quick: bool, platform_name: str) -> dict:
         robots=robots, cases=cases, steps=200, repeats=3 if not gpu else 2, heavy_robot="puma560",
         reference_cases=[("planar2", "PD", "float32", 16), ("puma560", "PD", "float32", 16),
                          ("puma560", "PD", "float32", 4096 if not gpu else 16384)],
-        mjx_robots=["planar2", "puma560"], mjx_batches=[16, 1024, 16384] if gpu else [16, 256],
+        mjx_robots=["planar2", "puma560"], mjx_batches=[1024, 16384] if gpu else [16, 256],
         numpy_samples=3, numpy_steps=200, mujoco_samples=8, rollout_batch=64,
         grad_batch=256 if gpu else 64, grad_steps=200,
         memory_horizons=[100, 400, 1600], checkpoint_every=50, compile_steps=200, compile_plain=True,
         hand_batches=[16, 1024, 16384, 1 << 20] if gpu else [16, 4096], hand_steps=200,
         # the issue's GPU targets: 2-link fp32 at batch 1024 and 2^20, horizon 1000
         extra=[("planar2", "PD", "float32", 1024, 1000)] + ([("planar2", "PD", "float32", 1 << 20, 1000)] if gpu else []),
+        # kernels per step and launch cost; scan unrolling (XLA may fuse across unrolled steps)
+        profile_batches=[1, 1024] if gpu else [16],
+        unroll_cases=[("hand", 1024, 1000, (1, 10, 50)), ("planar2", 1024, 1000, (1, 10, 50)),
+                      ("puma560", 1024, 1000, (1, 10))] + ([("planar2", 1 << 20, 1000, (1, 10))] if gpu else []),
     )
 
 
@@ -167,9 +172,10 @@ def measure_rollout(robot, law_name, dtype_name, B, steps, repeats, fast=True):
 PLANAR2 = dict(l1=1.0, lc1=0.5, lc2=0.5, m1=1.0, m2=1.0, I1=1.0 / 12, I2=1.0 / 12, g=9.81)
 
 
-def hand_two_link(B, steps, dtype_name="float32"):
+def hand_two_link(B, steps, dtype_name="float32", unroll=1):
     """The hand-written JAX loop: closed-form 2-link M, C, g (planar(2): unit rods, gravity
-    along -y), PD to the set point, semi-implicit Euler, ``lax.scan``."""
+    along -y), PD to the set point, semi-implicit Euler, ``lax.scan`` (``unroll`` steps per
+    loop iteration)."""
     import jax
     import jax.numpy as jnp
 
@@ -199,7 +205,7 @@ def hand_two_link(B, steps, dtype_name="float32"):
 
     @jax.jit
     def run(q0):
-        return jax.lax.scan(step, (q0, jnp.zeros_like(q0)), None, length=steps)[0][0]
+        return jax.lax.scan(step, (q0, jnp.zeros_like(q0)), None, length=steps, unroll=unroll)[0][0]
 
     return run
 
@@ -436,6 +442,18 @@ def ratios(res: dict) -> list[dict]:
         if r:
             add(f"analytic 2-link / hand-written loop, B={h['batch']} T={h['steps']}",
                 r["env_steps_per_s"] / h["env_steps_per_s"], 0.5)
+    P = res.get("profile", [])
+    for p in P:
+        if p["robot"] == "planar2" and p["unroll"] > 1:
+            h = _find(P, robot="hand", batch=p["batch"], steps=p["steps"], unroll=p["unroll"]) or \
+                _find(H, batch=p["batch"], steps=p["steps"])
+            base = _find(P, robot="planar2", batch=p["batch"], steps=p["steps"], unroll=1)
+            if h:
+                add(f"analytic 2-link unroll={p['unroll']} / hand-written loop (same unroll), B={p['batch']} T={p['steps']}",
+                    p["env_steps_per_s"] / h["env_steps_per_s"], 0.5)
+            if base:
+                add(f"analytic 2-link unroll={p['unroll']} / unroll=1, B={p['batch']} T={p['steps']}",
+                    p["env_steps_per_s"] / base["env_steps_per_s"], None)
     for m in res["mjx"]:
         r = _find(R, robot=m["robot"], law="PD", dtype=m["dtype"], batch=m["batch"], steps=m["steps"], fast_path=True)
         if r:
@@ -528,23 +546,90 @@ def markdown(res: dict) -> str:
     for m in res["memory"]:
         mb = "n/a" if m["temp_bytes"] is None else f"{m['temp_bytes'] / 2**20:.2f}"
         lines.append(f"| {m['robot']} | {m['batch']} | {m['steps']} | {m['checkpoint_every']} | {mb} |")
+    lines += ["", "## Kernels per time step (compiled HLO) and launch cost, PD float32", "",
+              "| robot | batch | steps | unroll | kernels/step | us/step | us/kernel | env-steps/s |",
+              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for p in res.get("profile", []):
+        lines.append(f"| {p['robot']} | {p['batch']} | {p['steps']} | {p['unroll']} | {p['kernels_per_step']:.2f} | "
+                     f"{p['us_per_step']:.3g} | {p['us_per_kernel']:.3g} | {p['env_steps_per_s']:.3g} |")
     if res["errors"]:
         lines += ["", "## Not measured (errors)", ""] + [f"* {k}: {v}" for k, v in res["errors"].items()]
     return "\n".join(lines) + "\n"
 
 
-def run(quick: bool = False, log=print, save=lambda res: None) -> dict:
+SECTIONS = ("hand", "profile", "unroll", "baselines", "mjx", "extra", "reference", "gradients", "compile",
+            "memory", "cases")
+"""The suite's sections, in the order they run (``--sections`` picks some)."""
+
+
+def kernels_per_step(compiled_text: str) -> dict:
+    """Kernels XLA launches per loop iteration: the fusions, custom calls and library calls
+    (cuBLAS, cuSOLVER) of the largest ``while`` body in a compiled module's HLO text."""
+    import re
+
+    best = dict(fusions=0, custom_calls=0, total=0)
+    for comp in re.split(r"\n(?=\S)", compiled_text):
+        head = comp.split("\n", 1)[0]
+        if "ENTRY" in head:
+            continue
+        fus = len(re.findall(r"= [^=]*? fusion\(", comp))
+        cc = len(re.findall(r"custom-call\(", comp))
+        if fus + cc > best["total"]:
+            best = dict(fusions=fus, custom_calls=cc, total=fus + cc)
+    return best
+
+
+def measure_profile(robot, B, steps, repeats, unroll=1):
+    """Kernels per time step (compiled HLO) and seconds per step at batch ``B`` (PD, fp32):
+    at small batch the step time over the kernel count is the launch cost per kernel."""
+    import functools
+
+    import jax.numpy as jnp
+
+    from robjax.simulate import simulate
+
+    dtype = jnp.float32
+    if robot == "hand":
+        f, n = hand_two_link(B, steps, unroll=unroll), 2
+    else:
+        plant = _robot(robot, dtype)
+        n = plant.dof
+        law, gains = _law("PD", plant, n, dtype)
+        _, ref = _setpoint(n, dtype)
+        f = rollout_fn(plant, law, gains, ref, n, dtype, steps, sim=functools.partial(simulate, unroll=unroll))
+    q0 = _q0(B, n, dtype)
+    k = kernels_per_step(f.lower(q0).compile().as_text())
+    best, first = _timeit(f, q0, repeats=repeats)
+    per_iter = k["total"]  # kernels per loop iteration = per `unroll` steps
+    return dict(robot=robot, batch=B, steps=steps, unroll=unroll, kernels_per_iteration=per_iter,
+                kernels_per_step=per_iter / unroll, fusions=k["fusions"], custom_calls=k["custom_calls"],
+                us_per_step=1e6 * best / steps, env_steps_per_s=B * steps / best, first_call_s=first,
+                us_per_kernel=1e6 * best / steps / max(per_iter / unroll, 1e-9))
+
+
+def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS,
+        budget_s: float | None = None) -> dict:
     """Measure everything (module docstring); ``save(res)`` is called after each section so
-    that a run cut short still leaves its figures."""
+    that a run cut short still leaves its figures.  ``sections``: a subset of
+    :data:`SECTIONS`; ``budget_s``: skip what would start after this many seconds (listed in
+    ``errors`` as skipped)."""
     import jax
 
     jax.config.update("jax_enable_x64", True)  # float64 cases; float32 ones cast explicitly
+    t_start = time.perf_counter()
     env = environment()
     cfg = config(quick, env["platform"])
+    unknown = set(sections) - set(SECTIONS)
+    if unknown:
+        raise ValueError(f"sections: unknown {sorted(unknown)}; choose from {SECTIONS}")
     res = dict(schema=SCHEMA, quick=quick, env=env, config={k: v for k, v in cfg.items()},
-               rollouts=[], mjx=[], baselines={}, gradients=[], compile=[], memory=[], errors={})
+               sections=list(sections), rollouts=[], mjx=[], baselines={}, gradients=[], compile=[],
+               memory=[], profile=[], errors={})
 
     def attempt(key, fn):
+        if budget_s is not None and time.perf_counter() - t_start > budget_s:
+            res["errors"][key] = f"skipped: time budget of {budget_s:.0f} s spent"
+            return None
         try:
             return fn()
         except Exception as exc:  # noqa: BLE001 - a missing optional backend is reported, not fatal
@@ -552,82 +637,127 @@ def run(quick: bool = False, log=print, save=lambda res: None) -> dict:
             log(f"  {key}: FAILED {res['errors'][key]}")
             return None
 
-    hand = []
-    for B in cfg["hand_batches"]:
-        for T in sorted({cfg["hand_steps"]} | {e[4] for e in cfg["extra"] if e[3] == B}):
+    def rollout(key, *args, fast=True):
+        r = attempt(key, lambda: measure_rollout(*args, fast=fast))
+        if r:
+            res["rollouts"].append(r)
+        return r
+
+    if "hand" in sections:
+        hand = []
+        sizes = sorted({(B, cfg["hand_steps"]) for B in cfg["hand_batches"]} | {(e[3], e[4]) for e in cfg["extra"]})
+        for B, T in sizes:
             h = attempt(f"hand B={B} T={T}", lambda: _timeit(hand_two_link(B, T), _q0(B, 2, "float32"), repeats=cfg["repeats"]))
             if h:
                 hand.append(dict(batch=B, steps=T, env_steps_per_s=B * T / h[0], first_call_s=h[1]))
                 log(f"hand-written 2-link B={B} T={T}: {B * T / h[0]:.3g}")
-    for e in cfg["extra"]:  # the hand loop at the extra sizes too
-        if not _find(hand, batch=e[3], steps=e[4]):
-            h = attempt(f"hand B={e[3]} T={e[4]}", lambda: _timeit(hand_two_link(e[3], e[4]), _q0(e[3], 2, "float32"), repeats=cfg["repeats"]))
-            if h:
-                hand.append(dict(batch=e[3], steps=e[4], env_steps_per_s=e[3] * e[4] / h[0], first_call_s=h[1]))
-    res["baselines"]["hand_two_link"] = hand
-    save(res)
-    b = res["baselines"]
-    b["numpy_two_link"] = attempt("numpy 2-link", lambda: numpy_two_link(cfg["numpy_samples"], cfg["numpy_steps"]))
-    if "puma560" in cfg["robots"]:
-        b["numpy_puma"] = attempt("numpy puma (roboticstoolbox)", lambda: numpy_puma(cfg["numpy_samples"], cfg["numpy_steps"]))
-    for robot in cfg["mjx_robots"]:
-        b[f"mujoco_c_{robot}"] = attempt(f"mujoco C {robot}", lambda: mujoco_closed_loop(robot, cfg["mujoco_samples"], cfg["numpy_steps"]))
-        b[f"mujoco_rollout_{robot}"] = attempt(f"mujoco.rollout {robot}", lambda: mujoco_rollout_open_loop(robot, cfg["rollout_batch"], cfg["numpy_steps"]))
-    log(f"baselines: { {k: v for k, v in b.items() if not isinstance(v, list)} }")
-    save(res)
-
-    for robot in cfg["mjx_robots"]:
-        for B in cfg["mjx_batches"]:
-            # float64: MJX's data follow jax_enable_x64, so its float32 mode needs x64 off
-            r = attempt(f"mjx {robot} {B}", lambda: measure_mjx(robot, "float64", B, cfg["steps"], cfg["repeats"]))
+        res["baselines"]["hand_two_link"] = hand
+        save(res)
+    if "profile" in sections:
+        for robot in ("hand", "planar2", cfg["heavy_robot"]):
+            for B in cfg["profile_batches"]:
+                p = attempt(f"profile {robot} B={B}", lambda: measure_profile(robot, B, cfg["steps"], cfg["repeats"]))
+                if p:
+                    res["profile"].append(p)
+                    log(f"profile {robot} B={B}: {p['kernels_per_step']:.0f} kernels/step, {p['us_per_step']:.2f} us/step")
+        save(res)
+    if "unroll" in sections:
+        for robot, B, T, unrolls in cfg["unroll_cases"]:
+            for U in unrolls:
+                p = attempt(f"unroll {robot} B={B} U={U}", lambda: measure_profile(robot, B, T, cfg["repeats"], unroll=U))
+                if p:
+                    res["profile"].append(p)
+                    log(f"unroll {robot} B={B} T={T} U={U}: {p['env_steps_per_s']:.3g} env-steps/s, "
+                        f"{p['kernels_per_step']:.2f} kernels/step")
+        save(res)
+    if "baselines" in sections:
+        b = res["baselines"]
+        b["numpy_two_link"] = attempt("numpy 2-link", lambda: numpy_two_link(cfg["numpy_samples"], cfg["numpy_steps"]))
+        if "puma560" in cfg["robots"]:
+            b["numpy_puma"] = attempt("numpy puma (roboticstoolbox)", lambda: numpy_puma(cfg["numpy_samples"], cfg["numpy_steps"]))
+        for robot in cfg["mjx_robots"]:
+            b[f"mujoco_c_{robot}"] = attempt(f"mujoco C {robot}", lambda: mujoco_closed_loop(robot, cfg["mujoco_samples"], cfg["numpy_steps"]))
+            b[f"mujoco_rollout_{robot}"] = attempt(f"mujoco.rollout {robot}", lambda: mujoco_rollout_open_loop(robot, cfg["rollout_batch"], cfg["numpy_steps"]))
+        log(f"baselines: { {k: v for k, v in b.items() if not isinstance(v, list)} }")
+        save(res)
+    if "mjx" in sections:
+        for robot in cfg["mjx_robots"]:
+            for B in cfg["mjx_batches"]:
+                # float64: MJX's data follow jax_enable_x64, so its float32 mode needs x64 off
+                r = attempt(f"mjx {robot} {B}", lambda: measure_mjx(robot, "float64", B, cfg["steps"], cfg["repeats"]))
+                if r:
+                    res["mjx"].append(r)
+                    log(f"mjx {robot} B={B}: {r['env_steps_per_s']:.3g}")
+                    if not _find(res["rollouts"], robot=robot, law="PD", dtype="float64", batch=B, steps=cfg["steps"], fast_path=True):
+                        rollout(f"rollout {robot} PD float64 {B}", robot, "PD", "float64", B, cfg["steps"], cfg["repeats"])
+            save(res)
+    if "extra" in sections:
+        for robot, law, dt, B, T in cfg["extra"]:
+            r = rollout(f"rollout {robot} {law} {dt} {B} T={T}", robot, law, dt, B, T, cfg["repeats"])
             if r:
-                res["mjx"].append(r)
-                log(f"mjx {robot} B={B}: {r['env_steps_per_s']:.3g}")
-                if not _find(res["rollouts"], robot=robot, law="PD", dtype="float64", batch=B, steps=cfg["steps"], fast_path=True):
-                    a = attempt(f"rollout {robot} PD float64 {B}", lambda: measure_rollout(robot, "PD", "float64", B, cfg["steps"], cfg["repeats"]))
-                    if a:
-                        res["rollouts"].append(a)
-
-    for robot, law, dt, B, T in cfg["extra"]:
-        r = attempt(f"rollout {robot} {law} {dt} {B} T={T}", lambda: measure_rollout(robot, law, dt, B, T, cfg["repeats"]))
-        if r:
-            res["rollouts"].append(r)
-            log(f"rollout {robot} {law} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g}")
-    for robot, law, dt, B in cfg["reference_cases"]:
-        r = attempt(f"plain {robot} {law} {dt} {B}", lambda: measure_rollout(robot, law, dt, B, cfg["steps"], cfg["repeats"], fast=False))
-        if r:
-            res["rollouts"].append(r)
-            log(f"plain   {robot} {law} {dt} B={B}: {r['env_steps_per_s']:.3g}")
-        if not _find(res["rollouts"], robot=robot, law=law, dtype=dt, batch=B, steps=cfg["steps"], fast_path=True):
-            r = attempt(f"rollout {robot} {law} {dt} {B}", lambda: measure_rollout(robot, law, dt, B, cfg["steps"], cfg["repeats"]))
+                log(f"rollout {robot} {law} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g}")
+        save(res)
+    if "reference" in sections:
+        for robot, law, dt, B in cfg["reference_cases"]:
+            r = rollout(f"plain {robot} {law} {dt} {B}", robot, law, dt, B, cfg["steps"], cfg["repeats"], fast=False)
             if r:
-                res["rollouts"].append(r)
-
-    save(res)
-    save(res)
-    for robot in sorted({"planar2", cfg["heavy_robot"]}):
-        g = attempt(f"gradients {robot}", lambda: measure_gradients(robot, cfg["grad_batch"], cfg["grad_steps"], cfg["repeats"]))
-        if g:
-            res["gradients"].append(g)
-            log(f"gradients {robot}: rev/fwd {g['reverse_over_forward']:.2f}, fwd-mode/fwd {g['forward_mode_over_forward']:.2f}")
-    for fast in (True, False) if cfg["compile_plain"] else (True,):
-        c = attempt(f"compile {cfg['heavy_robot']} fast={fast}",
-                    lambda: measure_compile(cfg["heavy_robot"], 16, cfg["compile_steps"], fast))
-        if c:
-            res["compile"].append(c)
-            log(f"compile {cfg['heavy_robot']} PD rollout+grad fast={fast}: {c['rollout_plus_gradient_first_call_s']:.2f} s")
-    m = attempt("memory", lambda: measure_memory(cfg["heavy_robot"], 16, cfg["memory_horizons"], cfg["checkpoint_every"]))
-    res["memory"] = m or []
-    save(res)
-    for robot, law, dt, B in cfg["cases"]:
-        r = attempt(f"rollout {robot} {law} {dt} {B}",
-                    lambda: measure_rollout(robot, law, dt, B, cfg["steps"], cfg["repeats"]))
-        if r:
-            res["rollouts"].append(r)
-            log(f"rollout {robot:12s} {law:3s} {dt} B={B:<8d} {r['env_steps_per_s']:.3g} env-steps/s (first {r['first_call_s']:.2f} s)")
-    save(res)
+                log(f"plain   {robot} {law} {dt} B={B}: {r['env_steps_per_s']:.3g}")
+            if not _find(res["rollouts"], robot=robot, law=law, dtype=dt, batch=B, steps=cfg["steps"], fast_path=True):
+                rollout(f"rollout {robot} {law} {dt} {B}", robot, law, dt, B, cfg["steps"], cfg["repeats"])
+        save(res)
+    if "gradients" in sections:
+        for robot in sorted({"planar2", cfg["heavy_robot"]}):
+            g = attempt(f"gradients {robot}", lambda: measure_gradients(robot, cfg["grad_batch"], cfg["grad_steps"], cfg["repeats"]))
+            if g:
+                res["gradients"].append(g)
+                log(f"gradients {robot}: rev/fwd {g['reverse_over_forward']:.2f}, fwd-mode/fwd {g['forward_mode_over_forward']:.2f}")
+        save(res)
+    if "compile" in sections:
+        for fast in (True, False) if cfg["compile_plain"] else (True,):
+            c = attempt(f"compile {cfg['heavy_robot']} fast={fast}",
+                        lambda: measure_compile(cfg["heavy_robot"], 16, cfg["compile_steps"], fast))
+            if c:
+                res["compile"].append(c)
+                log(f"compile {cfg['heavy_robot']} PD rollout+grad fast={fast}: {c['rollout_plus_gradient_first_call_s']:.2f} s")
+        save(res)
+    if "memory" in sections:
+        m = attempt("memory", lambda: measure_memory(cfg["heavy_robot"], 16, cfg["memory_horizons"], cfg["checkpoint_every"]))
+        res["memory"] = m or []
+        save(res)
+    if "cases" in sections:
+        for robot, law, dt, B in cfg["cases"]:
+            if _find(res["rollouts"], robot=robot, law=law, dtype=dt, batch=B, steps=cfg["steps"], fast_path=True):
+                continue
+            r = rollout(f"rollout {robot} {law} {dt} {B}", robot, law, dt, B, cfg["steps"], cfg["repeats"])
+            if r:
+                log(f"rollout {robot:12s} {law:3s} {dt} B={B:<8d} {r['env_steps_per_s']:.3g} env-steps/s (first {r['first_call_s']:.2f} s)")
+            save(res)
     res["ratios"] = ratios(res)
     return res
+
+
+def merge(results: list[dict]) -> dict:
+    """One result from several partial runs of the suite on the same device (e.g. sections
+    split over calls): lists are concatenated, baselines and errors joined; the ratios are
+    recomputed over the union."""
+    out = dict(results[0], rollouts=[], mjx=[], gradients=[], compile=[], memory=[], profile=[],
+               baselines={}, errors={}, sections=[])
+    for r in results:
+        if r["env"]["device"] != out["env"]["device"]:
+            raise ValueError(f"merge: results from different devices ({r['env']['device']} and {out['env']['device']})")
+        for key in ("rollouts", "mjx", "gradients", "compile", "memory", "profile", "sections"):
+            out[key] += r.get(key, [])
+        out["baselines"].update({k: v for k, v in r["baselines"].items() if v is not None})
+        out["errors"].update(r["errors"])
+    out["ratios"] = ratios(out)
+    return out
+
+
+def _atomic_write(path: str, text: str) -> None:
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
 
 
 def _jsonable(x):
@@ -647,7 +777,13 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="a few small cases (seconds), for CI")
     ap.add_argument("--out", default=".", help="folder for bench_<tag>.json and .md")
     ap.add_argument("--tag", default=None, help="file tag (default: quick, cpu or the GPU's name)")
+    ap.add_argument("--sections", default=",".join(SECTIONS), help=f"comma list from {','.join(SECTIONS)}")
+    ap.add_argument("--budget-s", type=float, default=None, help="skip measurements that would start after this many seconds")
+    ap.add_argument("--merge", nargs="+", metavar="JSON", help="merge partial results (same device) instead of measuring")
     args = ap.parse_args(argv)
+    sections = tuple(x for x in args.sections.split(",") if x)
+    if set(sections) - set(SECTIONS):
+        ap.error(f"--sections: unknown {sorted(set(sections) - set(SECTIONS))}; choose from {','.join(SECTIONS)}")
     os.makedirs(args.out, exist_ok=True)
 
     def save(res):
@@ -655,14 +791,19 @@ def main(argv=None) -> int:
         tag = args.tag or ("quick" if args.quick else "cpu" if env["platform"] == "cpu"
                            else "gpu_" + "".join(c if c.isalnum() else "_" for c in env["device"].lower()))
         res = dict(res, ratios=ratios(res))
-        with open(os.path.join(args.out, f"bench_{tag}.json"), "w") as f:
-            json.dump(_jsonable(res), f, indent=1)
+        _atomic_write(os.path.join(args.out, f"bench_{tag}.json"), json.dumps(_jsonable(res), indent=1))
         md = markdown(res)
-        with open(os.path.join(args.out, f"bench_{tag}.md"), "w") as f:
-            f.write(md)
+        _atomic_write(os.path.join(args.out, f"bench_{tag}.md"), md)
         return md
 
-    res = run(args.quick, log=lambda s: print(s, flush=True), save=save)
+    if args.merge:
+        parts = []
+        for path in args.merge:
+            with open(path) as f:
+                parts.append(json.load(f))
+        print(save(merge(parts)))
+        return 0
+    res = run(args.quick, log=lambda s: print(s, flush=True), save=save, sections=sections, budget_s=args.budget_s)
     print(save(res))
     return 0
 

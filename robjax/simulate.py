@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import math
+import operator
 import warnings
 from typing import Any, NamedTuple
 
@@ -41,7 +42,7 @@ from robjax._ldlt import solve_spd
 from robjax._pytree import pytree_dataclass, static_field
 
 SIMULATE_STATIC_ARGNAMES = ("steps", "duration", "dt", "integrator", "control_every",
-                            "record_every", "checkpoint_every")
+                            "record_every", "checkpoint_every", "unroll")
 """The static (compile-time) options of :func:`simulate` and
 :func:`robjax.mjx.simulate_mjx`: pass them to ``jax.jit(..., static_argnames=...)``."""
 
@@ -267,9 +268,16 @@ def check_rollout(plant, law, gains, reference, x0, state_bound):
 
 
 def within_bound(q, qd, bound):
-    """True when q and qd are finite and |q|, |qd| <= bound (elementwise, all joints)."""
-    ok = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qd))
-    return ok & jnp.all(jnp.abs(q) <= bound) & jnp.all(jnp.abs(qd) <= bound)
+    """True when q and qd are finite and |q|, |qd| <= bound (elementwise, all joints).  For
+    one state vector the joints are combined one by one (n is static): elementwise work that
+    fuses into the integration kernel instead of a separate reduction."""
+    def ok(x):
+        a = jnp.abs(x)
+        return (a <= bound) & (a < jnp.inf)
+
+    if q.ndim == 1 and qd.ndim == 1 and q.shape[0] + qd.shape[0] <= 64:
+        return functools.reduce(operator.and_, [ok(x[i]) for x in (q, qd) for i in range(x.shape[0])])
+    return jnp.all(ok(q)) & jnp.all(ok(qd))
 
 
 def guarded_step(bad, old, new, bound):
@@ -292,16 +300,17 @@ def apply_law(law, gains, state, meas, reference, limit, q, qd):
     return tau, s_new, (meas.t, q, qd, tau, tau_cmd, r, law.log(gains, s_new, meas, r))
 
 
-def scan_periods(control_period, carry, xs, steps: int, checkpoint_every: int | None):
+def scan_periods(control_period, carry, xs, steps: int, checkpoint_every: int | None, unroll: int = 1):
     """``lax.scan`` over control periods; with ``checkpoint_every`` the scan runs over
     segments whose bodies are rematerialised (``jax.checkpoint``) in the backward pass.
-    Returns (final carry, stacked records)."""
+    ``unroll`` periods share one loop iteration (on a GPU XLA fuses their elementwise work
+    into fewer kernels: fewer launches per step).  Returns (final carry, stacked records)."""
     if checkpoint_every is None:
-        return jax.lax.scan(control_period, carry, xs)
+        return jax.lax.scan(control_period, carry, xs, unroll=unroll)
 
     @jax.checkpoint
     def segment(c, xseg):
-        return jax.lax.scan(control_period, c, xseg)
+        return jax.lax.scan(control_period, c, xseg, unroll=unroll)
 
     xs = jax.tree.map(lambda x: x.reshape((-1, checkpoint_every) + x.shape[1:]), xs)
     carry, rec = jax.lax.scan(segment, carry, xs)
@@ -380,6 +389,7 @@ def simulate(
     checkpoint_every: int | None = None,
     law_state=None,
     state_bound=DEFAULT_STATE_BOUND,
+    unroll: int = 1,
 ) -> Trajectory:
     """Roll out ``law`` on ``plant`` tracking ``reference`` (module docstring).
 
@@ -406,6 +416,8 @@ def simulate(
       state_bound: |q| or |qd| above it (or a non-finite state) is divergence: the state is
         held from there and ``Trajectory.diverged`` set (default 1e6; ``jnp.inf`` keeps only
         the finiteness test).
+      unroll: control periods per loop iteration of the scan (``lax.scan(unroll=...)``):
+        same numbers, fewer kernel launches per step on a GPU, longer compile.
 
     Returns a :class:`Trajectory` of ``steps // record_every`` samples, each taken at the
     start of a control period (state, reference and the torque applied over that period).
@@ -497,8 +509,10 @@ def simulate(
         law_state = law.init(gains, measure(0, q0, qd0))
     cur0 = jnp.zeros(n, dtype) if actuator is not None and actuator.mode == "voltage" else jnp.zeros(0, dtype)
     carry = (q0, qd0, law_state, cur0, jnp.asarray(False))
+    if not (isinstance(unroll, int) and unroll >= 1):
+        raise ValueError(f"unroll must be a positive int, got {unroll!r}")
     final, (rec, cur, force) = scan_periods(control_period, carry, (jnp.arange(steps), dist), steps,
-                                            checkpoint_every)
+                                            checkpoint_every, unroll)
     traj = to_trajectory(rec, record_every, cur if actuator is not None else None, force, final[-1])
     warn_if_diverged(traj, "simulate")
     return traj

@@ -44,6 +44,22 @@ SCRIPT = textwrap.dedent("""
         out[k] = dict(per=[float(v) for v in per], summary=summ, cvar=float(val),
                       grad=[float(v) for v in jnp.concatenate([grad.kp, grad.kd])],
                       devices=len(per.sharding.device_set))
+
+    # tuning.tune / tuning.evaluate with devices=k: 10 training and 6 held-out samples, so
+    # the 4-device run pads both (and the padding must not enter the risk or the gradient)
+    import tuning
+    from tuning import goals, risk
+    prob = tuning.Problem(plant=plants.planar(2), law=control.PD(), gains=gains,
+                          tasks=tuning.Task(ref, x0), dt=2e-3, steps=100, uncertainty=spec,
+                          n_train=10, n_heldout=6, goals=[goals.tracking("ise"), goals.effort(weight=1e-6)],
+                          risk=risk.cvar(0.7), name="sharded")
+    for k in (1, 4):
+        res = tuning.tune(prob, iters=3, lr=0.05, devices=k)
+        ev = tuning.evaluate(prob, res.gains, devices=k)
+        out[k]["tune"] = dict(loss=[h["loss"] for h in res.history], rollouts=res.solver["rollouts"],
+                              devices=res.solver["devices"],
+                              gains=[float(v) for v in jnp.concatenate([res.gains.kp, res.gains.kd])],
+                              heldout=ev["tuned"]["goals"]["ise"]["samples"], n=ev["tuned"]["n"])
     print(json.dumps(out))
 """)
 
@@ -79,6 +95,19 @@ def test_sharded_tuning_gradient_equals_single_device(four_devices):
     np.testing.assert_allclose(four["cvar"], one["cvar"], rtol=1e-12)
     np.testing.assert_allclose(four["grad"], one["grad"], rtol=1e-10)
     assert np.all(np.isfinite(four["grad"])) and np.any(np.asarray(four["grad"]) != 0)
+
+
+def test_sharded_tune_and_evaluate_equal_single_device(four_devices):
+    """tuning.tune(devices=4) on 10 samples (padded to 12): the same losses, rollout count and
+    final gains as devices=1; tuning.evaluate(devices=4) the same 6 held-out values."""
+    one, four = (d["tune"] for d in four_devices)
+    assert four["devices"] == 4 and one["devices"] == 1
+    assert four["rollouts"] == one["rollouts"] == 30  # 3 iterations x 10 real samples, no padding counted
+    np.testing.assert_allclose(four["loss"], one["loss"], rtol=1e-10)
+    np.testing.assert_allclose(four["gains"], one["gains"], rtol=1e-10)
+    assert four["n"] == one["n"] == 6
+    np.testing.assert_allclose(four["heldout"], one["heldout"], rtol=1e-12)
+    assert one["loss"][-1] < one["loss"][0]
 
 
 def test_padding_and_masked_reductions():

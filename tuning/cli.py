@@ -74,16 +74,27 @@ def prepare_out(out: str, key: str = "out") -> str:
     return out
 
 
-def _setup_jax(devices: int):
-    """float64, and on CPU as many host devices as asked (before JAX starts)."""
-    if devices > 1 and "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
-                                   f" --xla_force_host_platform_device_count={devices}").strip()
+def _setup_jax(devices):
+    """float64, and on CPU as many host devices as asked (before JAX starts); returns (jax,
+    the number of devices the samples are split over: ``"all"`` is every local device)."""
+    if devices != "all" and devices > 1 and "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+        import sys
+        if "jax" not in sys.modules:  # on CPU, host devices can only be made before JAX starts
+            os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                                       f" --xla_force_host_platform_device_count={devices}").strip()
     import jax
     jax.config.update("jax_enable_x64", True)
-    if devices > jax.device_count():
-        raise ConfigError(f"devices: {devices} requested, {jax.device_count()} available")
-    return jax
+    local = jax.local_device_count()
+    if devices == "all":
+        return jax, local
+    if devices > local:
+        raise ConfigError(f"devices: {devices} requested, {local} available")
+    return jax, devices
+
+
+def devices_arg(text: str):
+    """--devices: "all" or a positive integer."""
+    return text if text == "all" else int(text)
 
 
 def _fail(prog: str, e: Exception) -> int:
@@ -112,22 +123,6 @@ def make_law(name: str, model):
     from robjax import control
     return {"computed_torque": lambda: control.ComputedTorque(model), "pid": control.PID,
             "pd": control.PD, "pd_gravity": lambda: control.PDGravity(model)}[name]()
-
-
-class ShardedSpec:
-    """Problem uncertainty callable: robjax.uncertainty samples placed with the sample axis
-    split over ``devices`` devices (robjax.sharding)."""
-
-    def __init__(self, spec, devices: int):
-        from robjax import sharding
-        self.spec, self.devices, self.mesh = spec, devices, sharding.sample_mesh(devices)
-
-    def __call__(self, plant, key, n):
-        from robjax import sharding, uncertainty as unc
-        return sharding.shard_samples(unc.sample(plant, self.spec, key, n), self.mesh), 0
-
-    def __repr__(self):
-        return f"ShardedSpec({self.spec!r}, devices={self.devices})"
 
 
 def _joint_vector(key, v, n):
@@ -165,12 +160,6 @@ def build_problem(cfg: dict, controller: str, *, n_train=None, n_heldout=None, u
             raise ConfigError(f"uncertainty: {' '.join(str(e).split())}") from None
     n_train = cfg["samples"] if n_train is None else n_train
     n_heldout = cfg["heldout"] if n_heldout is None else n_heldout
-    devices = cfg.get("devices", 1)
-    if spec is not None and devices > 1:
-        for k, v in (("samples", n_train), ("heldout", n_heldout)):
-            if v % devices:
-                raise ConfigError(f"{k}: {v} is not a multiple of devices = {devices}")
-        spec = ShardedSpec(spec, devices)
     backend = cfg["backend"]
     true_plant = plant
     if backend == "mjx":
@@ -253,7 +242,7 @@ def tune_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", default=None)
     p.add_argument("--force", action="store_true", default=None)
     p.add_argument("--backend")
-    p.add_argument("--devices", type=int)
+    p.add_argument("--devices", type=devices_arg, help='"all" (default: every local device) or a count')
     return p
 
 
@@ -313,7 +302,7 @@ def _run_tune(cfg: dict) -> int:
                                   f"({a.get(diff[0])!r} there, {b.get(diff[0])!r} now)")
     elif found and not cfg["force"]:
         raise ConfigError(f"out: {found[0]!r} exists (use --force to overwrite or --resume to continue)")
-    jax = _setup_jax(cfg["devices"])
+    jax, n_devices = _setup_jax(cfg["devices"])
     problems = {c: build_problem(cfg, c) for c in cfg["controller"]}  # all checked before any work
     prepare_out(out)
     if cfg["force"]:
@@ -334,7 +323,7 @@ def _run_tune(cfg: dict) -> int:
         res = tuning.tune(prob, optimizer=t["optimizer"], iters=cfg["iters"], lr=t["lr"],
                           checkpoint_dir=os.path.join(cdir, "checkpoint"),
                           checkpoint_every=t["checkpoint_every"], resume=cfg["resume"], progress=True,
-                          evaluate=True)
+                          evaluate=True, devices=n_devices)
         res = res.replace(extra=dict(config=cfg, controller=c))
         res.save(os.path.join(cdir, "tuning_result.json"))
         v = res.verification
@@ -356,7 +345,7 @@ def _run_tune(cfg: dict) -> int:
             loss=res.loss)
     wall = time.perf_counter() - t_start
     result = dict(kind="robjax-tune result", config=cfg, controllers=summary, wall_s=wall,
-                  versions=tuning.result.versions(), devices=[str(d) for d in jax.devices()[:cfg["devices"]]])
+                  versions=tuning.result.versions(), devices=[str(d) for d in jax.local_devices()[:n_devices]])
     atomic_write_text(os.path.join(out, "report.md"), _report(cfg, summary, wall))
     atomic_write_json(os.path.join(out, "result.json"), result)
     print(f"robjax-tune: wrote {out}/result.json, {out}/report.md and {fig_dir}/ ({wall:.1f} s)")
@@ -373,7 +362,7 @@ def montecarlo_parser() -> argparse.ArgumentParser:
     p.add_argument("--chunk", type=int, help="samples per chunk (default 64)")
     p.add_argument("--seed", type=int, help="default: the run's seed (key 2*seed + 2)")
     p.add_argument("--out", metavar="DIR", help="default: DIR-of-gains/montecarlo")
-    p.add_argument("--devices", type=int)
+    p.add_argument("--devices", type=devices_arg, help='"all" (default: every local device) or a count')
     p.add_argument("--resume", action="store_true", default=None)
     p.add_argument("--force", action="store_true", default=None)
     return p

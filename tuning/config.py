@@ -19,7 +19,8 @@ offending key or flag; the command-line front ends turn it into exit status 2.
     resume       continue the checkpoints in ``out``                             --resume
     force        overwrite existing results in ``out``                           --force
     backend      "analytic" | "mjx"                                              --backend
-    devices      devices the sample axis is split over (robjax.sharding)         --devices
+    devices      "all" (every local device) or a count: the sample axis is split  --devices
+                 over them (robjax.sharding; any sample count, padded and masked)
     [trajectory] kind = "quintic", q0, qf (a number, broadcast, or one per joint, rad),
                  duration (s), dt (s), steps (the horizon), offset (initial error, rad)
     [tuning]     lr, optimizer ("adam" | "lbfgs"), risk_alpha (CVaR level of the training
@@ -77,6 +78,15 @@ def _int(key, v, lo=None):
     if lo is not None and v < lo:
         raise ConfigError(f"{key}: must be >= {lo}, got {v}")
     return v
+
+
+def _devices(key, v):
+    """"all" (every local device) or a positive integer."""
+    if v == "all":
+        return v
+    if isinstance(v, str):
+        raise ConfigError(f"{key}: expected \"all\" or a positive integer, got {v!r}")
+    return _int(key, v, 1)
 
 
 def _float(key, v, lo=None, hi=None, lo_open=False, hi_open=False):
@@ -148,7 +158,7 @@ TUNE_SCHEMA = {
     "resume": _bool,
     "force": _bool,
     "backend": lambda k, v: _str(k, v, BACKENDS),
-    "devices": lambda k, v: _int(k, v, 1),
+    "devices": _devices,
     "trajectory": {
         "kind": lambda k, v: _str(k, v, TRAJECTORIES),
         "q0": _joint_values,
@@ -174,7 +184,7 @@ MONTECARLO_SCHEMA = {
     "chunk": lambda k, v: _int(k, v, 1),
     "seed": lambda k, v: _int(k, v, 0),
     "out": lambda k, v: _str(k, v),
-    "devices": lambda k, v: _int(k, v, 1),
+    "devices": _devices,
     "resume": _bool,
     "force": _bool,
 }

@@ -24,13 +24,15 @@ def _poles(problem, plant, gains):
     return closed_loop_poles(plant, problem.law, gains, problem.equilibrium, control_period(problem))
 
 
-def gains_metrics(problem, gains, plants=None, axes=None, n=None):
-    """Held-out metrics of one gains pytree (a dict of plain floats and lists)."""
+def gains_metrics(problem, gains, plants=None, axes=None, n=None, devices=None):
+    """Held-out metrics of one gains pytree (a dict of plain floats and lists); ``plants`` may
+    carry padding after the first ``n`` samples (:meth:`Problem.placed_samples`)."""
     if plants is None:
-        plants, axes, n = problem.samples("heldout")
+        plants, axes, _, n = problem.placed_samples("heldout", devices)
     prob, fn = _values_fn(problem, gains, axes)
     x = _params.init_params(prob.free, gains)
     vals, peak = fn(x, plants)
+    vals, peak = vals[:n], peak[:n]
     clean, bad = sanitize(prob, vals, peak)
     out = {"stable_fraction": float(1.0 - jnp.mean(bad)), "n": int(vals.shape[0]), "goals": {}}
     c90 = _risk.cvar(0.9)
@@ -55,7 +57,7 @@ def gains_metrics(problem, gains, plants=None, axes=None, n=None):
             lin = _poles(prob, plants, gains)[None]
         else:
             lin = jax.vmap(lambda p: _poles(prob, p, gains), in_axes=(axes,))(plants)
-        margin = -np.max(np.real(np.asarray(lin)), axis=-1)
+        margin = -np.max(np.real(np.asarray(lin)), axis=-1)[:n]
         out["linear_stable_fraction"] = float(np.mean(margin > 0))
         out["linear_margin_min"] = float(np.min(margin))
     except Exception as e:  # noqa: BLE001 - e.g. a backend without Jacobians
@@ -96,10 +98,11 @@ def _free_all_real(gains):
     return jax.tree.map(lambda _: Param("real", "full"), gains)
 
 
-def evaluate(problem, gains, *, baseline=None) -> dict:
+def evaluate(problem, gains, *, baseline=None, devices=None) -> dict:
     """Held-out report of ``gains`` and (side by side) of ``baseline`` (e.g. the analytic
-    design); ``margin`` = baseline − tuned for each goal's CVaR_0.9 and risk aggregate."""
-    plants, axes, n = problem.samples("heldout")
+    design); ``margin`` = baseline − tuned for each goal's CVaR_0.9 and risk aggregate.
+    ``devices``: the held-out rollouts split over them (as :func:`tuning.tune`)."""
+    plants, axes, _, n = problem.placed_samples("heldout", devices)
     out = {"tuned": gains_metrics(problem, gains, plants, axes, n)}
     if baseline is not None:
         out["baseline"] = gains_metrics(problem, baseline, plants, axes, n)

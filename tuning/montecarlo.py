@@ -28,7 +28,7 @@ import numpy as np
 from tuning.config import ConfigError, TUNE_SCHEMA, check
 
 ALPHAS = (0.5, 0.9, 0.95)
-DEFAULTS = dict(samples=256, chunk=64, devices=1, resume=False, force=False)
+DEFAULTS = dict(samples=256, chunk=64, devices="all", resume=False, force=False)
 
 
 def _read_result(path):
@@ -108,7 +108,7 @@ def run(cfg: dict, on_chunk=None) -> dict:
                                   f"({manifest['identity'].get(diff[0])!r} there, {ident[diff[0]]!r} now)")
         elif not cfg["force"]:
             raise ConfigError(f"out: {manifest_path!r} exists (use --force to overwrite or --resume to continue)")
-    jax = _setup_jax(cfg["devices"])
+    jax, n_devices = _setup_jax(cfg["devices"])
 
     from robjax import sharding
     from robjax import uncertainty as unc
@@ -116,7 +116,7 @@ def run(cfg: dict, on_chunk=None) -> dict:
     from tuning.objective import diverged, sample_values_raw
     from tuning.result import decode
 
-    spec_tcfg = dict(tcfg, devices=1)
+    spec_tcfg = tcfg
     problems = {c: build_problem(spec_tcfg, c, n_train=1, n_heldout=1, uncertainty=cfg["uncertainty"])
                 for c in res["controllers"]}
     first = next(iter(problems.values()))
@@ -129,8 +129,8 @@ def run(cfg: dict, on_chunk=None) -> dict:
     os.makedirs(chunk_dir, exist_ok=True)
     n, size = cfg["samples"], cfg["chunk"]
     n_chunks = math.ceil(n / size)
-    mesh = sharding.sample_mesh(cfg["devices"])
-    padded_size = math.ceil(size / cfg["devices"]) * cfg["devices"]
+    mesh = sharding.sample_mesh(n_devices)
+    padded_size = math.ceil(size / n_devices) * n_devices
     batch = unc.sample(first.plant, first.uncertainty, jax.random.key(2 * cfg["seed"] + 2), n)
 
     evals, labels = {}, []

@@ -98,8 +98,12 @@ def aggregate(problem, vals, lam, mu):
     return soft + al, dict(objective=soft, goals=goals, constraints=cons)
 
 
-def make_loss_and_grad(problem, axes, n):
-    """``f(x, plants, lam, mu) -> (loss, parts, grad, n_diverged)`` over ``n`` samples (jit it)."""
+def make_loss_and_grad(problem, axes, n, n_real=None):
+    """``f(x, plants, lam, mu) -> (loss, parts, grad, n_diverged)`` over ``n`` samples (jit it).
+    With ``n_real < n`` the last ``n - n_real`` samples are padding (sharding over devices):
+    they are rolled out but left out of the risk aggregates, the gradient and the count."""
+    n_real = n if n_real is None else n_real
+
     def f(x, plants, lam, mu):
         if axes is None:
             per = lambda xs: jax.vmap(lambda xi: sample_values_raw(problem, xi, plants))(xs)  # noqa: E731
@@ -109,22 +113,24 @@ def make_loss_and_grad(problem, axes, n):
         xs = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), x)
         (vals, peak), vjp = jax.vjp(per, xs)
         clean, bad = sanitize(problem, vals, peak)
-        (loss, parts), cot = jax.value_and_grad(lambda v: aggregate(problem, v, lam, mu), has_aux=True)(clean)
-        cot = jnp.where(bad[:, None], 0.0, cot)
+        real = jnp.arange(n) < n_real
+        (loss, parts), cot = jax.value_and_grad(lambda v: aggregate(problem, v[:n_real], lam, mu), has_aux=True)(clean)
+        cot = jnp.where(bad[:, None] | ~real[:, None], 0.0, cot)
         rows = vjp((cot, jnp.zeros_like(peak)))[0]
         ok = jnp.ones((n,), bool)
         for r in jax.tree.leaves(rows):
             ok = ok & jnp.all(jnp.isfinite(r.reshape(n, -1)), axis=1)
         grad = jax.tree.map(lambda r: jnp.sum(jnp.where(ok.reshape((n,) + (1,) * (r.ndim - 1)), r, 0.0), 0), rows)
-        return loss, parts, grad, jnp.sum(bad) + jnp.sum(~ok & ~bad)
+        return loss, parts, grad, jnp.sum(real & bad) + jnp.sum(real & ~ok & ~bad)
     return f
 
 
-def make_loss(problem, axes):
-    """``f(x, plants, lam, mu) -> (loss, parts, n_diverged)`` (forward only; jit/vmap it)."""
+def make_loss(problem, axes, n_real=None):
+    """``f(x, plants, lam, mu) -> (loss, parts, n_diverged)`` (forward only; jit/vmap it);
+    ``n_real``: as :func:`make_loss_and_grad` (the samples after it are padding)."""
     def f(x, plants, lam, mu):
         vals, peak = batched_values(problem, x, plants, axes)
         clean, bad = sanitize(problem, vals, peak)
-        loss, parts = aggregate(problem, clean, lam, mu)
-        return loss, parts, jnp.sum(bad)
+        loss, parts = aggregate(problem, clean[:n_real], lam, mu)
+        return loss, parts, jnp.sum(bad[:n_real])
     return f

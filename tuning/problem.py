@@ -27,6 +27,23 @@ SIM_OPTIONS = ("integrator", "control_every", "torque_limit", "noise", "key", "a
                "record_every", "checkpoint_every")
 
 
+def resolve_devices(devices=None) -> list:
+    """The devices a tuning run splits its samples over: None (or "all") for every local
+    device, an int k for the first k, or a list of devices."""
+    local = jax.local_devices()
+    if devices is None or devices == "all":
+        return local
+    if isinstance(devices, bool) or not (isinstance(devices, int) or isinstance(devices, (list, tuple))):
+        raise ValueError(f"devices must be None, 'all', a positive int or a list of devices, got {devices!r}")
+    if isinstance(devices, int):
+        if not 1 <= devices <= len(local):
+            raise ValueError(f"devices: {devices} requested, {len(local)} local device(s) available")
+        return local[:devices]
+    if not devices:
+        raise ValueError("devices: an empty list")
+    return list(devices)
+
+
 class Task(NamedTuple):
     """A reference ``t -> (q_d, qd_d, qdd_d)`` (a robjax.trajectory pytree) and x0 = (q0, qd0)."""
 
@@ -208,6 +225,23 @@ class Problem:
             return plants, axes, n
         from robjax import uncertainty as unc
         return unc.sample(self.plant, self.uncertainty, k, n), 0, n
+
+    def placed_samples(self, which: str = "train", devices=None, key=None):
+        """(plants, in_axes, m, n): :meth:`samples` with the sample axis split over ``devices``
+        (an int, a list of devices, or None for every local device; :mod:`robjax.sharding`).
+        A count that does not divide the device count is padded to ``m`` by repeating the
+        last sample; the first ``n`` are the real ones (pass ``n_real=n`` to the objective).
+        One device (or no uncertainty): the plain samples, ``m == n``."""
+        plants, axes, n = self.samples(which, key=key)
+        devs = resolve_devices(devices)
+        if axes is None or len(devs) == 1:
+            return plants, axes, n, n
+        if axes != 0:
+            raise ValueError(f"devices: sharding needs samples batched along axis 0, the uncertainty gave in_axes={axes!r}")
+        from robjax import sharding
+        padded, _ = sharding.pad_samples(plants, len(devs))
+        m = int(jax.tree.leaves(padded)[0].shape[0])
+        return sharding.shard_samples(padded, sharding.sample_mesh(devs)), 0, m, n
 
     def describe(self) -> dict:
         """A JSON-able description (stored in a Result)."""

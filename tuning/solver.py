@@ -27,6 +27,7 @@ import optax
 
 from tuning import params as _params
 from tuning.objective import make_loss_and_grad, make_loss
+from tuning.problem import resolve_devices as _resolve_devices
 
 CHECKPOINT = "tune_state.pkl"
 _norm = getattr(getattr(optax, "tree", None), "norm", None) or optax.global_norm
@@ -88,13 +89,13 @@ def _gains_lists(gains):
 _LG_CACHE: dict = {}
 
 
-def _compiled_loss_and_grad(problem, axes, n):
+def _compiled_loss_and_grad(problem, axes, n, n_real=None):
     """jit(make_loss_and_grad) shared by every ``tune`` call on the same problem object
     (so a resumed run, or a second learning rate, reuses the compiled executable)."""
-    key = (id(problem), repr(axes), n)
+    key = (id(problem), repr(axes), n, n_real)
     hit = _LG_CACHE.get(key)
     if hit is None or hit[0] is not problem:
-        hit = (problem, jax.jit(make_loss_and_grad(problem, axes, n)))
+        hit = (problem, jax.jit(make_loss_and_grad(problem, axes, n, n_real)))
         _LG_CACHE[key] = hit
     return hit[1]
 
@@ -116,7 +117,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
          x64: bool | None = None, resample: bool = False, patience: int | None = None, tol: float = 1e-6,
          checkpoint_dir=None, checkpoint_every: int | None = None, resume: bool = True,
          progress: bool = False, mu: float = 10.0, al_every: int = 20, max_increase: float = 10.0,
-         min_lr: float | None = None, evaluate: bool = False):
+         min_lr: float | None = None, evaluate: bool = False, devices=None):
     """Tune ``problem.gains``; returns a :class:`tuning.Result` (see the module docstring).
 
     Args:
@@ -131,6 +132,9 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
       mu, al_every: augmented-Lagrangian penalty and multiplier-update period.
       max_increase: reject a step whose loss exceeds this factor times the best loss.
       evaluate: run :func:`tuning.evaluate` on the held-out set before returning.
+      devices: split the sample axis over these devices (None: every local device; an int k:
+        the first k; :meth:`Problem.placed_samples`): same loss and gradient as one device up
+        to float reassociation, any sample count (padded, the padding masked out).
     """
     from tuning.result import Result, versions
 
@@ -146,9 +150,9 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
         raise ValueError(f"checkpoint_every must be a positive integer, got {checkpoint_every!r}")
     min_lr = lr * 1e-6 if min_lr is None else min_lr
     opt, opt_name = _optimizer(optimizer, lr, clip)
-    plants, axes, n = problem.samples("train")
-    lg = _compiled_loss_and_grad(problem, axes, n)
-    loss_only = make_loss(problem, axes)
+    plants, axes, n, n_real = problem.placed_samples("train", devices)
+    lg = _compiled_loss_and_grad(problem, axes, n, n_real)
+    loss_only = make_loss(problem, axes, n_real)
     n_tasks = len(problem.tasks)
     nc = len(problem.constraints)
 
@@ -186,14 +190,14 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
     while st["it"] < iters and not st["done"]:
         k = st["it"]
         if resample:
-            plants, _, _ = problem.samples("train", key=jax.random.fold_in(jax.random.key(problem.key_train), k))
+            plants = problem.placed_samples("train", devices, key=jax.random.fold_in(jax.random.key(problem.key_train), k))[0]
         x = st["x"]
         loss, parts, grad, nbad = lg_c(x, plants, st["lam"], mu)
         if step_c is None:
             tc = time.perf_counter()
             step_c = step.lower(x, st["opt"], loss, grad, plants, st["lam"]).compile()
             compile_s += time.perf_counter() - tc
-        st["rollouts"] += n * n_tasks
+        st["rollouts"] += n_real * n_tasks
         loss_f = float(loss)
         gnorm = float(_norm(grad))
         nbad = int(nbad)
@@ -206,7 +210,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
         if not finite:
             reason = "non-finite loss or gradient"
         elif nbad > st["nbad0"]:
-            reason = f"{nbad} of {n} training samples diverged (start: {st['nbad0']})"
+            reason = f"{nbad} of {n_real} training samples diverged (start: {st['nbad0']})"
         elif np.isfinite(st["best"]) and loss_f > max_increase * max(st["best"], 1e-300):
             reason = f"loss {loss_f:.4g} > {max_increase} x best {st['best']:.4g}"
         accepted = reason is None
@@ -254,16 +258,15 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
         save_state(path, st)
     x_final = st["best_x"] if (not resample and not nc) else (st["acc"][0] if st["acc"] is not None else x0)
     tuned = _params.to_gains(problem.free, problem.gains, x_final)
-    if not any(h["accepted"] for h in st["history"][-1:]) and st["messages"]:
-        pass
     res = Result(
         problem=problem.describe(), gains_initial=problem.gains, gains=tuned, history=st["history"],
         messages=list(st["messages"]), multipliers=np.asarray(st["lam"]).tolist(),
         solver=dict(optimizer=opt_name, iters=iters, iterations_run=st["it"], lr=lr, clip=clip,
                     resample=resample, mu=mu, al_every=al_every, rollouts=st["rollouts"],
-                    wall_s=st["wall"], compile_s=compile_s),
+                    wall_s=st["wall"], compile_s=compile_s,
+                    devices=len(_resolve_devices(devices)) if axes is not None else 1),
         versions=versions(), seeds=dict(key_train=problem.key_train, key_heldout=problem.key_heldout))
     if evaluate:
         from tuning.evaluate import evaluate as _evaluate
-        res = res.replace(verification=_evaluate(problem, tuned, baseline=problem.gains))
+        res = res.replace(verification=_evaluate(problem, tuned, baseline=problem.gains, devices=devices))
     return res

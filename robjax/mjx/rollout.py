@@ -42,6 +42,7 @@ def simulate_mjx(
     checkpoint_every: int | None = None,
     law_state=None,
     state_bound=DEFAULT_STATE_BOUND,
+    unroll: int = 1,
 ) -> Trajectory:
     """Roll out ``law`` on the MJX ``plant``; arguments, entry checks and divergence handling
     (``state_bound``, ``Trajectory.diverged``) as :func:`robjax.simulate.simulate`
@@ -80,7 +81,7 @@ def simulate_mjx(
     if law_state is None:
         law_state = law.init(gains, measure(0, q0, qd0))
     carry = (q0, qd0, law_state, jnp.asarray(False))
-    final, rec = scan_periods(control_period, carry, jnp.arange(steps), steps, checkpoint_every)
+    final, rec = scan_periods(control_period, carry, jnp.arange(steps), steps, checkpoint_every, unroll)
     traj = to_trajectory(rec, record_every, diverged=final[-1])
     warn_if_diverged(traj, "simulate_mjx")
     return traj
