@@ -13,7 +13,7 @@ import importlib as _importlib
 __version__ = "0.1.0"
 
 _SUBMODULES = (
-    "actuators", "control", "design", "dynamics", "integrators", "lie", "linalg", "metrics",
+    "actuators", "control", "design", "dynamics", "integrators", "lie", "linalg", "metrics", "nn",
     "mjx", "plants", "sharding", "simulate", "trajectory", "uncertainty",
 )
 __all__ = list(_SUBMODULES)

@@ -277,3 +277,26 @@ def test_slotine_li_regressor_and_planar():
     e, e0 = error_norm(tr), error_norm(tr0)
     assert np.all(np.isfinite(e))
     assert float(e[-100:].max()) < 0.5 * float(e0[-100:].max())
+
+
+def test_lyapunov_matrix_closed_form_equals_the_general_solver():
+    """Diagonal K_p, K_d, Q: the per-joint 2 x 2 closed form equals robjax.linalg.lyap on the
+    full 2n x 2n error dynamics, and solves AᵀP + PA = −Q; a full-matrix Q takes lyap."""
+    from robjax.control.protocol import gain_matrix
+    from robjax.control.robust import error_state_matrices, lyapunov_matrix
+    from robjax.linalg import lyap
+
+    rng = np.random.default_rng(3)
+    n = 6
+    cases = [(rng.uniform(1, 50, n), rng.uniform(1, 20, n), rng.uniform(0.5, 3, 2 * n)),
+             (25.0, 10.0, 1.0), (rng.uniform(1, 50, n), 7.0, 2.0)]
+    for kp, kd, Q in cases:
+        P = lyapunov_matrix(kp, kd, Q, n)
+        A, _ = error_state_matrices(kp, kd, n)
+        Qm = gain_matrix(Q, 2 * n, A.dtype)
+        np.testing.assert_allclose(P, lyap(A, Qm), rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(A.T @ P + P @ A, -Qm, atol=1e-12)
+    Qfull = np.eye(2 * n) + 0.1 * np.ones((2 * n, 2 * n))
+    A, _ = error_state_matrices(cases[0][0], cases[0][1], n)
+    P = lyapunov_matrix(cases[0][0], cases[0][1], Qfull, n)
+    np.testing.assert_allclose(A.T @ P + P @ A, -Qfull, atol=1e-10)

@@ -110,3 +110,24 @@ __all__ = [
     "damped_pinv_solve", "kinematic_rollout", "pose_reference", "pose_setpoint",
     "ForceControl", "ForceGains", "predicted_force_error",
 ]
+
+# learning through differentiable rollouts (issue 11): gain schedules and learned residuals
+from robjax.control.schedule import (  # noqa: E402
+    MLPSchedule,
+    RBFSchedule,
+    ScheduleGains,
+    Scheduled,
+    grid_centers,
+    mlp_schedule,
+    rbf_schedule,
+)
+from robjax.control.residual import (  # noqa: E402
+    LearnedResidual,
+    computed_torque_with_residual,
+    residual_network,
+)
+
+__all__ += [
+    "MLPSchedule", "RBFSchedule", "ScheduleGains", "Scheduled", "grid_centers", "mlp_schedule",
+    "rbf_schedule", "LearnedResidual", "computed_torque_with_residual", "residual_network",
+]

@@ -43,7 +43,23 @@ def error_state_matrices(kp, kd, n, dtype=float):
 
 
 def lyapunov_matrix(kp, kd, Q, n, dtype=float):
-    """P solving AᵀP + PA = −Q for the error dynamics (Q scalar, 2n vector or 2n x 2n)."""
+    """P solving AᵀP + PA = −Q for the error dynamics (Q scalar, 2n vector or 2n x 2n).
+
+    Diagonal K_p, K_d (scalars or per-joint vectors) and diagonal Q = diag(q₁, q₂) decouple
+    into one 2 x 2 equation per joint, solved in closed form (no 4n² x 4n² linear system in
+    every control period):  P₁₂ = q₁/(2k_p),  P₂₂ = (P₁₂ + q₂/2)/k_d,  P₁₁ = k_p P₂₂ + k_d P₁₂.
+    Full-matrix gains or Q take the general solver :func:`robjax.linalg.lyap`."""
+    dtype = jnp.result_type(dtype)
+    kp, kd, Qa = (jnp.asarray(x, dtype) for x in (kp, kd, Q))
+    if kp.ndim <= 1 and kd.ndim <= 1 and Qa.ndim <= 1:
+        one = jnp.ones(n, dtype)
+        kp, kd = kp * one, kd * one
+        q = Qa * jnp.ones(2 * n, dtype)
+        q1, q2 = q[:n], q[n:]
+        p12 = q1 / (2.0 * kp)
+        p22 = (p12 + 0.5 * q2) / kd
+        p11 = kp * p22 + kd * p12
+        return jnp.block([[jnp.diag(p11), jnp.diag(p12)], [jnp.diag(p12), jnp.diag(p22)]])
     A, _ = error_state_matrices(kp, kd, n, dtype)
     return lyap(A, gain_matrix(Q, 2 * n, A.dtype))
 
