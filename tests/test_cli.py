@@ -1,6 +1,8 @@
 """robjax-tune / robjax-montecarlo command lines (tuning.cli, tuning.config): a fuzz of bad
-inputs (exit 2, one line on stderr, never a traceback), SIGKILL mid-run + --resume giving
-bitwise the uninterrupted gains, and the default job's configuration and a tiny override of it."""
+inputs (exit 2, one line on stderr, never a traceback), SIGKILL or Ctrl-C (exit 130, one line)
+mid-run + --resume giving bitwise the uninterrupted gains, and the default job's configuration
+and a tiny override of it."""
+import fcntl
 import json
 import os
 import pickle
@@ -123,41 +125,148 @@ def test_subprocess_bad_config_one_line(tmp_path):
 
 
 # ----------------------------------------------------------------------------- kill + resume
+KILL_ITERS = 400
+
+
 def _tuned(out):
     with open(os.path.join(out, "result.json")) as f:
         return json.load(f)["controllers"]["pd"]["tuned"]["gains"]
 
 
-def test_sigkill_then_resume_gives_the_uninterrupted_gains(tmp_path):
-    iters = 400
-    cfg = _write(tmp_path, "k.toml", TINY.format(iters=iters))
-    ref_out, kill_out = str(tmp_path / "ref"), str(tmp_path / "kill")
-    ckpt = os.path.join(kill_out, "pd", "checkpoint", "tune_state.pkl")
-    proc = subprocess.Popen([sys.executable, TUNE, cfg, "--out", kill_out],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, worker_id):
+    """The uninterrupted run the interrupted ones must match: (config path, tuned gains).  Made
+    once for all pytest-xdist workers, in the folder they share, under a file lock."""
+    shared = tmp_path_factory.getbasetemp() if worker_id == "master" else tmp_path_factory.getbasetemp().parent
+    folder = shared / "cli_kill_reference"
+    cfg, out = str(folder / "k.toml"), str(folder / "ref")
+    with open(shared / "cli_kill_reference.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not os.path.exists(os.path.join(out, "result.json")):  # written last, atomically
+            folder.mkdir(exist_ok=True)
+            _write(folder, "k.toml", TINY.format(iters=KILL_ITERS))
+            assert cli.tune_main([cfg, "--out", out, "--force"]) == 0
+    return cfg, _tuned(out)
+
+
+def _start_and_wait(cfg, out, stderr=subprocess.DEVNULL, min_it=10):
+    """robjax-tune in a subprocess (Ctrl-C raising KeyboardInterrupt even where the parent
+    ignores SIGINT, as a background job does; no progress bar): returns it, once its
+    checkpoint is past ``min_it`` iterations, and that iteration."""
+    ckpt = os.path.join(out, "pd", "checkpoint", "tune_state.pkl")
+    boot = ("import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')")
+    proc = subprocess.Popen([sys.executable, "-c", boot, TUNE, cfg, "--out", out], stdout=subprocess.DEVNULL,
+                            stderr=stderr, env=dict(os.environ, TQDM_DISABLE="1"))
     it, deadline = 0, time.time() + 150
-    try:
-        while time.time() < deadline and proc.poll() is None:
-            if os.path.exists(ckpt):
-                try:
-                    with open(ckpt, "rb") as f:
-                        it = pickle.load(f)["it"]
-                except (EOFError, pickle.UnpicklingError, OSError):
-                    it = 0
-                if it >= 10:
-                    break
-            time.sleep(0.01)
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-    assert 10 <= it < iters, f"killed at iteration {it}"
+    while time.time() < deadline and proc.poll() is None:
+        if os.path.exists(ckpt):
+            try:
+                with open(ckpt, "rb") as f:
+                    it = pickle.load(f)["it"]
+            except (EOFError, pickle.UnpicklingError, OSError):
+                it = 0
+            if it >= min_it:
+                break
+        time.sleep(0.01)
+    return proc, it, ckpt
+
+
+def test_sigkill_then_resume_gives_the_uninterrupted_gains(tmp_path, reference):
+    cfg, ref_gains = reference
+    kill_out = str(tmp_path / "kill")
+    proc, it, _ = _start_and_wait(cfg, kill_out)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert 10 <= it < KILL_ITERS, f"killed at iteration {it}"
     assert not os.path.exists(os.path.join(kill_out, "result.json"))
     assert cli.tune_main([cfg, "--out", kill_out]) == 2  # existing output, no --resume/--force
     assert cli.tune_main([cfg, "--out", kill_out, "--resume"]) == 0
-    assert cli.tune_main([cfg, "--out", ref_out]) == 0
-    assert _tuned(kill_out) == _tuned(ref_out)  # bitwise (floats round-trip through JSON)
+    assert _tuned(kill_out) == ref_gains  # bitwise (floats round-trip through JSON)
     with open(os.path.join(kill_out, "result.json")) as f:
-        assert json.load(f)["controllers"]["pd"]["solver"]["iterations_run"] == iters
+        assert json.load(f)["controllers"]["pd"]["solver"]["iterations_run"] == KILL_ITERS
+
+
+def test_ctrl_c_exits_130_keeps_the_checkpoint_and_resume_gives_the_uninterrupted_gains(tmp_path, reference):
+    cfg, ref_gains = reference
+    out = str(tmp_path / "int")
+    with open(tmp_path / "stderr.txt", "w") as err_file:
+        proc, it, ckpt = _start_and_wait(cfg, out, stderr=err_file)
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(timeout=120)
+    err = (tmp_path / "stderr.txt").read_text()
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert 10 <= it < KILL_ITERS, f"interrupted at iteration {it}"
+    assert rc == 130, err[-4000:]
+    assert "Traceback" not in err and len(lines) == 1, err[-4000:]
+    assert lines[0] == (f"robjax-tune: interrupted; the checkpoint in {os.path.join(out, 'pd', 'checkpoint')} "
+                        "is kept: rerun with --resume to continue")
+    with open(ckpt, "rb") as f:
+        st = pickle.load(f)
+    assert it <= st["it"] < KILL_ITERS and len(st["history"]) == st["it"]  # the half-done iteration dropped
+    assert not os.path.exists(ckpt + ".tmp") and not os.path.exists(os.path.join(out, "result.json"))
+    assert cli.tune_main([cfg, "--out", out, "--resume"]) == 0
+    assert _tuned(out) == ref_gains  # bitwise
+
+
+def test_ctrl_c_mid_iteration_drops_it(tmp_path, reference, capsys, monkeypatch):
+    """Ctrl-C half-way through iteration 15 (its rollouts counted, its history not yet
+    written), checkpoints every 5: the checkpoint written is iteration 14's, and --resume
+    matches the reference bitwise, rollout count included."""
+    from tuning import solver
+    ref_cfg, ref_gains = reference
+    cfg = _write(tmp_path, "every5.toml", TINY.format(iters=KILL_ITERS).replace("checkpoint_every = 1",
+                                                                               "checkpoint_every = 5"))
+    out = str(tmp_path / "mid")
+    real, calls = solver._gains_lists, []
+
+    def ctrl_c_in_iteration_15(gains):
+        calls.append(1)
+        if len(calls) == 15:
+            raise KeyboardInterrupt
+        return real(gains)
+
+    monkeypatch.setattr(solver, "_gains_lists", ctrl_c_in_iteration_15)
+    assert cli.tune_main([cfg, "--out", out]) == 130
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert lines[-1].startswith("robjax-tune: interrupted; the checkpoint in ") and "--resume" in lines[-1]
+    with open(os.path.join(out, "pd", "checkpoint", "tune_state.pkl"), "rb") as f:
+        st = pickle.load(f)
+    assert st["it"] == 14 and len(st["history"]) == 14 and st["rollouts"] == 14 * 4  # 4 training samples
+    monkeypatch.setattr(solver, "_gains_lists", real)
+    assert cli.tune_main([cfg, "--out", out, "--resume"]) == 0
+    assert _tuned(out) == ref_gains
+    with open(os.path.join(out, "result.json")) as f, \
+            open(os.path.join(os.path.dirname(ref_cfg), "ref", "result.json")) as g:
+        assert json.load(f)["controllers"]["pd"]["solver"]["rollouts"] == \
+            json.load(g)["controllers"]["pd"]["solver"]["rollouts"]
+
+
+def test_montecarlo_ctrl_c_exits_130_keeps_the_chunks(tmp_path, reference, capsys, monkeypatch):
+    from tuning import montecarlo
+    cfg, _ = reference
+    gains = os.path.join(os.path.dirname(cfg), "ref", "result.json")
+    mc = str(tmp_path / "mc")
+    save, calls = montecarlo._save_npz, []
+
+    def ctrl_c_in_chunk_1(path, arrays):
+        calls.append(path)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        save(path, arrays)
+
+    monkeypatch.setattr(montecarlo, "_save_npz", ctrl_c_in_chunk_1)
+    argv = ["--gains", gains, "--samples", "8", "--chunk", "4", "--out", mc, "--devices", "1"]
+    assert cli.montecarlo_main(argv) == 130
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]  # the message after the closed progress bar
+    assert "Traceback" not in err and sum("robjax-montecarlo" in ln for ln in lines) == 1
+    assert lines[-1] == (f"robjax-montecarlo: interrupted; 1 of 2 chunks in {os.path.join(mc, 'chunks')} "
+                         "are kept: rerun with --resume to continue")
+    assert sorted(os.listdir(os.path.join(mc, "chunks"))) == ["chunk_00000.npz"]
+    assert cli.montecarlo_main(argv + ["--resume"]) == 0
+    with open(os.path.join(mc, "manifest.json")) as f:
+        assert json.load(f)["computations"] == 2  # chunk 0 kept, chunk 1 computed once more
 
 
 # ----------------------------------------------------------------------------- default job

@@ -1,4 +1,5 @@
 """experiments/seed_loops.py --quick: files exist and the summary numbers match the seeds."""
+import fcntl
 import json
 import math
 import os
@@ -14,14 +15,22 @@ FILES = ("pd_root_locus.png", "pd_vs_pid_step.png", "pid_routh.png", "cascade_st
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("seed_loops")
-    proc = subprocess.run([sys.executable, SCRIPT, "--quick", "--out", str(out)], capture_output=True, text=True,
-                          timeout=120, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-4000:]
+def run(tmp_path_factory, worker_id):
+    # under pytest-xdist every worker that gets a test of this module would run the script: run it
+    # once, in the folder all workers share, under a file lock (the pytest-xdist recipe)
+    shared = tmp_path_factory.getbasetemp() if worker_id == "master" else tmp_path_factory.getbasetemp().parent
+    out = shared / "experiment_seed_loops"
+    with open(shared / "experiment_seed_loops.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (out / "stdout.txt").is_file():
+            out.mkdir(exist_ok=True)
+            proc = subprocess.run([sys.executable, SCRIPT, "--quick", "--out", str(out)], capture_output=True,
+                                  text=True, timeout=300, cwd=ROOT)
+            assert proc.returncode == 0, proc.stderr[-4000:]
+            (out / "stdout.txt").write_text(proc.stdout)
     with open(out / "summary.json") as f:
         summary = json.load(f)
-    return out, proc.stdout, summary
+    return out, (out / "stdout.txt").read_text(), summary
 
 
 def test_files_exist(run):

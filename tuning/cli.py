@@ -103,6 +103,33 @@ def _fail(prog: str, e: Exception) -> int:
     return 2
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C, carrying the line that says what was kept (raised by :func:`tuning.montecarlo.run`)."""
+
+
+def _interrupted(prog: str, what: str) -> int:
+    """One line on stderr, no traceback; the exit status of a process killed by SIGINT."""
+    print(f"{prog}: interrupted; {what}", file=sys.stderr, flush=True)
+    return 130
+
+
+def _tune_kept(cfg) -> str:
+    """What a Ctrl-C of robjax-tune leaves (the checkpoints on disk: tuning.tune writes the last
+    completed iteration's before it re-raises)."""
+    from tuning.solver import CHECKPOINT
+    if cfg is None:
+        return "nothing was written"
+    out = cfg["out"]
+    if os.path.exists(os.path.join(out, "result.json")):
+        return f"the run had completed: {os.path.join(out, 'result.json')} is written"
+    kept = [os.path.join(out, c, "checkpoint") for c in cfg["controller"]
+            if os.path.exists(os.path.join(out, c, "checkpoint", CHECKPOINT))]
+    if not kept:
+        return f"no checkpoint was written yet in {out}: rerun to start over"
+    return (f"the checkpoint{'s' if len(kept) > 1 else ''} in {', '.join(kept)} "
+            f"{'are' if len(kept) > 1 else 'is'} kept: rerun with --resume to continue")
+
+
 # ----------------------------------------------------------------------------- building
 def make_plant(name: str):
     from robjax import plants
@@ -262,6 +289,7 @@ def _existing(out, controllers):
 
 def tune_main(argv=None) -> int:
     """``robjax-tune``; returns the exit status (0, 2 for bad input, 130 on Ctrl-C)."""
+    cfg = None
     try:
         args = tune_parser().parse_args(argv)
         over = _flag_overrides(args, TUNE_SCHEMA)
@@ -272,8 +300,7 @@ def tune_main(argv=None) -> int:
     except ConfigError as e:
         return _fail("robjax-tune", e)
     except KeyboardInterrupt:
-        print("robjax-tune: interrupted; the last checkpoint is kept, continue with --resume", file=sys.stderr)
-        return 130
+        return _interrupted("robjax-tune", _tune_kept(cfg))
 
 
 def _comparable(cfg):
@@ -380,6 +407,7 @@ def montecarlo_main(argv=None) -> int:
         return 0
     except ConfigError as e:
         return _fail("robjax-montecarlo", e)
-    except KeyboardInterrupt:
-        print("robjax-montecarlo: interrupted; completed chunks are kept, continue with --resume", file=sys.stderr)
-        return 130
+    except Interrupted as e:
+        return _interrupted("robjax-montecarlo", str(e))
+    except KeyboardInterrupt:  # before the first chunk
+        return _interrupted("robjax-montecarlo", "rerun with --resume to continue")

@@ -9,9 +9,9 @@ with the sample axis split over ``devices`` devices (:mod:`robjax.sharding`; a c
 padded to a fixed size so everything compiles once) and written at once to
 ``out/chunks/chunk_NNNNN.npz`` (temporary file, then ``os.replace``), then the manifest
 ``out/manifest.json`` records it (``computations`` counts chunk evaluations).  ``--resume``
-skips every chunk already on disk.  At the end: ``summary.json`` (mean, CVaR_α for
-α in 0.5, 0.9, 0.95, worst, stable fraction), ``cvar.md`` (that table) and
-``histograms.png``.
+skips every chunk already on disk; Ctrl-C keeps them (robjax-montecarlo exits 130 saying
+so).  At the end: ``summary.json`` (mean, CVaR_α for α in 0.5, 0.9, 0.95, worst, stable
+fraction), ``cvar.md`` (that table) and ``histograms.png``.
 """
 from __future__ import annotations
 
@@ -154,33 +154,44 @@ def run(cfg: dict, on_chunk=None) -> dict:
     atomic_write_json(manifest_path, manifest)
     from tqdm.auto import tqdm
     bar = tqdm(total=n_chunks, desc="montecarlo", unit="chunk")
-    for i in range(n_chunks):
-        path = os.path.join(chunk_dir, f"chunk_{i:05d}.npz")
-        if cfg["resume"] and os.path.exists(path) and _chunk_ok(path, labels):
-            if i not in manifest["completed"]:
-                manifest["completed"].append(i)
+    try:
+        for i in range(n_chunks):
+            path = os.path.join(chunk_dir, f"chunk_{i:05d}.npz")
+            if cfg["resume"] and os.path.exists(path) and _chunk_ok(path, labels):
+                if i not in manifest["completed"]:
+                    manifest["completed"].append(i)
+                bar.update(1)
+                continue
+            t0 = time.perf_counter()
+            lo, hi = i * size, min(n, (i + 1) * size)
+            part = jax.tree.map(lambda a: a[lo:hi], batch)
+            part, _ = sharding.pad_samples(part, padded_size)
+            part = sharding.shard_samples(part, mesh)
+            arrays = {}
+            for lab, (fn, x) in evals.items():
+                vals, peak, bad = fn(x, part)
+                arrays[f"{lab}.values"] = np.asarray(vals)[: hi - lo]
+                arrays[f"{lab}.peak"] = np.asarray(peak)[: hi - lo]
+                arrays[f"{lab}.diverged"] = np.asarray(bad)[: hi - lo]
+            arrays["index"] = np.arange(lo, hi)
+            _save_npz(path, arrays)
+            manifest["completed"] = sorted(set(manifest["completed"]) | {i})
+            manifest["computations"] += 1
+            manifest["wall_s"][str(i)] = time.perf_counter() - t0
+            atomic_write_json(manifest_path, manifest)
+            if on_chunk is not None:
+                on_chunk(i, path)
             bar.update(1)
-            continue
-        t0 = time.perf_counter()
-        lo, hi = i * size, min(n, (i + 1) * size)
-        part = jax.tree.map(lambda a: a[lo:hi], batch)
-        part, _ = sharding.pad_samples(part, padded_size)
-        part = sharding.shard_samples(part, mesh)
-        arrays = {}
-        for lab, (fn, x) in evals.items():
-            vals, peak, bad = fn(x, part)
-            arrays[f"{lab}.values"] = np.asarray(vals)[: hi - lo]
-            arrays[f"{lab}.peak"] = np.asarray(peak)[: hi - lo]
-            arrays[f"{lab}.diverged"] = np.asarray(bad)[: hi - lo]
-        arrays["index"] = np.arange(lo, hi)
-        _save_npz(path, arrays)
-        manifest["completed"] = sorted(set(manifest["completed"]) | {i})
-        manifest["computations"] += 1
-        manifest["wall_s"][str(i)] = time.perf_counter() - t0
-        atomic_write_json(manifest_path, manifest)
-        if on_chunk is not None:
-            on_chunk(i, path)
-        bar.update(1)
+    except KeyboardInterrupt:
+        # Ctrl-C: every chunk on disk is whole (written atomically); a half-written one goes
+        bar.close()
+        for name in os.listdir(chunk_dir):
+            if name.startswith(".tmp-"):
+                os.unlink(os.path.join(chunk_dir, name))
+        from tuning.cli import Interrupted
+        done = sum(os.path.exists(os.path.join(chunk_dir, f"chunk_{j:05d}.npz")) for j in range(n_chunks))
+        raise Interrupted(f"{done} of {n_chunks} chunks in {chunk_dir} are kept: "
+                          "rerun with --resume to continue") from None
     bar.close()
     atomic_write_json(manifest_path, manifest)
     summary = summarise(chunk_dir, n_chunks, labels, goal_names, [g.penalty for g in first.all_goals])

@@ -12,7 +12,8 @@ Lagrangian: every ``al_every`` iterations λ_c ← max(0, λ_c + μ C_c) (Hesten
 
 Checkpoints (``checkpoint_dir``) are written atomically (a temporary file, then
 ``os.replace``) and hold every piece of state, so a resumed run returns bitwise the same
-gains as an uninterrupted one.
+gains as an uninterrupted one.  Ctrl-C (KeyboardInterrupt) drops the half-done iteration,
+writes the checkpoint of the last completed one and re-raises.
 """
 from __future__ import annotations
 
@@ -187,71 +188,88 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
     if progress:
         from tqdm.auto import tqdm
         bar = tqdm(total=iters, initial=st["it"], desc=problem.name or "tune")
-    while st["it"] < iters and not st["done"]:
-        k = st["it"]
-        if resample:
-            plants = problem.placed_samples("train", devices, key=jax.random.fold_in(jax.random.key(problem.key_train), k))[0]
-        x = st["x"]
-        loss, parts, grad, nbad = lg_c(x, plants, st["lam"], mu)
-        if step_c is None:
-            tc = time.perf_counter()
-            step_c = step.lower(x, st["opt"], loss, grad, plants, st["lam"]).compile()
-            compile_s += time.perf_counter() - tc
-        st["rollouts"] += n_real * n_tasks
-        loss_f = float(loss)
-        gnorm = float(_norm(grad))
-        nbad = int(nbad)
-        finite = bool(np.isfinite(loss_f) and np.isfinite(gnorm))
-        if st["nbad0"] is None:
+    # the state after the last completed iteration (its dict and the lengths of its lists, the
+    # lists being appended to in place), taken in one store: a Ctrl-C anywhere finds it whole
+    snap = (dict(st), len(st["history"]), len(st["messages"]))
+    try:
+        while st["it"] < iters and not st["done"]:
+            k = st["it"]
+            if resample:
+                key = jax.random.fold_in(jax.random.key(problem.key_train), k)
+                plants = problem.placed_samples("train", devices, key=key)[0]
+            x = st["x"]
+            loss, parts, grad, nbad = lg_c(x, plants, st["lam"], mu)
+            if step_c is None:
+                tc = time.perf_counter()
+                step_c = step.lower(x, st["opt"], loss, grad, plants, st["lam"]).compile()
+                compile_s += time.perf_counter() - tc
+            st["rollouts"] += n_real * n_tasks
+            loss_f = float(loss)
+            gnorm = float(_norm(grad))
+            nbad = int(nbad)
+            finite = bool(np.isfinite(loss_f) and np.isfinite(gnorm))
+            if st["nbad0"] is None:
+                if not finite:
+                    raise ValueError("gains: the initial gains give a non-finite loss")
+                st["nbad0"] = nbad
+            reason = None
             if not finite:
-                raise ValueError("gains: the initial gains give a non-finite loss")
-            st["nbad0"] = nbad
-        reason = None
-        if not finite:
-            reason = "non-finite loss or gradient"
-        elif nbad > st["nbad0"]:
-            reason = f"{nbad} of {n_real} training samples diverged (start: {st['nbad0']})"
-        elif np.isfinite(st["best"]) and loss_f > max_increase * max(st["best"], 1e-300):
-            reason = f"loss {loss_f:.4g} > {max_increase} x best {st['best']:.4g}"
-        accepted = reason is None
-        st["history"].append(dict(
-            iteration=k, loss=loss_f, objective=float(parts["objective"]), goals=_floats(parts["goals"]),
-            constraints=_floats(parts["constraints"]), grad_norm=gnorm, lr=st["lr"], accepted=accepted,
-            n_diverged=nbad, gains=_gains_lists(_params.to_gains(problem.free, problem.gains, x)),
-            wall=time.perf_counter() - t_start - compile_s))
-        if not accepted:
-            st["lr"] = st["lr"] / 2.0
-            st["messages"].append(f"iteration {k}: step rejected ({reason}); learning rate halved to {st['lr']:.3g}")
-            if st["acc"] is None:
-                st["x"], st["opt"] = x0, opt.init(x0)
+                reason = "non-finite loss or gradient"
+            elif nbad > st["nbad0"]:
+                reason = f"{nbad} of {n_real} training samples diverged (start: {st['nbad0']})"
+            elif np.isfinite(st["best"]) and loss_f > max_increase * max(st["best"], 1e-300):
+                reason = f"loss {loss_f:.4g} > {max_increase} x best {st['best']:.4g}"
+            accepted = reason is None
+            st["history"].append(dict(
+                iteration=k, loss=loss_f, objective=float(parts["objective"]), goals=_floats(parts["goals"]),
+                constraints=_floats(parts["constraints"]), grad_norm=gnorm, lr=st["lr"], accepted=accepted,
+                n_diverged=nbad, gains=_gains_lists(_params.to_gains(problem.free, problem.gains, x)),
+                wall=time.perf_counter() - t_start - compile_s))
+            if not accepted:
+                st["lr"] = st["lr"] / 2.0
+                st["messages"].append(f"iteration {k}: step rejected ({reason}); "
+                                      f"learning rate halved to {st['lr']:.3g}")
+                if st["acc"] is None:
+                    st["x"], st["opt"] = x0, opt.init(x0)
+                else:
+                    st["x"], st["opt"] = st["acc"]
+                st["opt"] = _set_lr(st["opt"], st["lr"]) if opt_name != "lbfgs" else opt.init(st["x"])
+                if st["lr"] < min_lr:
+                    st["messages"].append(f"stopped: learning rate below {min_lr:.3g} after repeated rejections")
+                    st["done"] = True
             else:
-                st["x"], st["opt"] = st["acc"]
-            st["opt"] = _set_lr(st["opt"], st["lr"]) if opt_name != "lbfgs" else opt.init(st["x"])
-            if st["lr"] < min_lr:
-                st["messages"].append(f"stopped: learning rate below {min_lr:.3g} after repeated rejections")
-                st["done"] = True
-        else:
-            st["acc"] = (x, st["opt"])
-            improved = loss_f < st["best"] - tol * abs(st["best"]) if np.isfinite(st["best"]) else True
-            if loss_f < st["best"]:
-                st["best"], st["best_x"] = loss_f, x
-            st["stale"] = 0 if improved else st["stale"] + 1
-            if patience is not None and st["stale"] >= patience:
-                st["messages"].append(f"stopped: plateau ({patience} iterations without relative improvement {tol:g})")
-                st["done"] = True
-            if nc and (k + 1) % al_every == 0:
-                c = jnp.asarray([parts["constraints"][cn.name] for cn in problem.constraints])
-                st["lam"] = jax.nn.relu(st["lam"] + mu * c)
-                st["best"] = np.inf  # the loss changed with λ
-            if not st["done"]:
-                st["x"], st["opt"] = step_c(x, st["opt"], loss, grad, plants, st["lam"])
-        st["it"] = k + 1
-        st["wall"] = time.perf_counter() - t_start - compile_s
+                st["acc"] = (x, st["opt"])
+                improved = loss_f < st["best"] - tol * abs(st["best"]) if np.isfinite(st["best"]) else True
+                if loss_f < st["best"]:
+                    st["best"], st["best_x"] = loss_f, x
+                st["stale"] = 0 if improved else st["stale"] + 1
+                if patience is not None and st["stale"] >= patience:
+                    st["messages"].append(f"stopped: plateau ({patience} iterations without relative "
+                                          f"improvement {tol:g})")
+                    st["done"] = True
+                if nc and (k + 1) % al_every == 0:
+                    c = jnp.asarray([parts["constraints"][cn.name] for cn in problem.constraints])
+                    st["lam"] = jax.nn.relu(st["lam"] + mu * c)
+                    st["best"] = np.inf  # the loss changed with λ
+                if not st["done"]:
+                    st["x"], st["opt"] = step_c(x, st["opt"], loss, grad, plants, st["lam"])
+            st["it"] = k + 1
+            st["wall"] = time.perf_counter() - t_start - compile_s
+            snap = (dict(st), len(st["history"]), len(st["messages"]))
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{loss_f:.4g}")
+            if path is not None and checkpoint_every is not None and st["it"] % checkpoint_every == 0:
+                save_state(path, st)
+    except KeyboardInterrupt:
+        # Ctrl-C: drop the half-done iteration, write the last completed one atomically
+        # and re-raise, so that ``resume`` continues bitwise as if never interrupted
         if bar is not None:
-            bar.update(1)
-            bar.set_postfix(loss=f"{loss_f:.4g}")
-        if path is not None and checkpoint_every is not None and st["it"] % checkpoint_every == 0:
-            save_state(path, st)
+            bar.close()
+        if path is not None:
+            done, n_hist, n_msg = snap
+            save_state(path, dict(done, history=done["history"][:n_hist], messages=done["messages"][:n_msg]))
+        raise
     if bar is not None:
         bar.close()
     if path is not None:
