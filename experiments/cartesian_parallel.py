@@ -51,15 +51,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
-import json
 import math
 import os
-import sys
-import tempfile
 import time
 from typing import Any
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repo root
+from _common import write_summary, save_fig, to_array  # puts the repo root on sys.path
 
 import jax  # noqa: E402
 
@@ -99,46 +96,6 @@ EQS = ("eq. 40", "eq. 41", "eq. 42", "eq. 43")
 SLIDERS = np.array([3, 6, 9])  # qpos/qvel of s1, s2, s3 (after the platform's px, py, pz)
 
 
-# ----------------------------------------------------------------------------- io helpers
-
-
-def _atomic_bytes(path: str, data: bytes) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _save_fig(fig, path: str) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    _atomic_bytes(path, buf.getvalue())
-
-
-def _np(x):
-    return np.asarray(x, dtype=float)
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return str(x)
-    return x
-
-
 # ----------------------------------------------------------------------------- laws
 
 
@@ -166,7 +123,7 @@ def make_laws(plant, q0):
     ct = design.computed_torque_gains(1.0, OMEGA_N, n=3)
     ct = PDGains(jnp.asarray(ct.kp), jnp.asarray(ct.kd))
     laws = (PD(), PDGravity(plant), PDFeedforward(plant), ComputedTorque(plant))
-    return laws, (pd, pd, pd, ct), _np(M0)
+    return laws, (pd, pd, pd, ct), to_array(M0)
 
 
 def reference():
@@ -196,8 +153,8 @@ def mjx_rollouts(plant, laws, gains, ref, q0, qd0, steps, n_sub):
     position (for the closure residual) per law."""
     m = mujoco.MjModel.from_xml_string(cartesian_parallel_mjcf(plant, timestep=DT_MJX, integrator="Euler"))
     mx = mjx.put_model(m, impl="jax")
-    qpos0 = jnp.asarray(closed_chain_qpos(plant, _np(q0)))
-    qvel0 = jnp.asarray(_qvel_of(plant, _np(q0), _np(qd0)))
+    qpos0 = jnp.asarray(closed_chain_qpos(plant, to_array(q0)))
+    qvel0 = jnp.asarray(_qvel_of(plant, to_array(q0), to_array(qd0)))
     S = jnp.asarray(SLIDERS)
     d0 = mjx.make_data(mx)
 
@@ -240,7 +197,7 @@ def skew_check(plant) -> float:
     for _ in range(3):
         q, qd = jnp.asarray(rng.uniform(-0.05, 0.05, 3)), jnp.asarray(rng.uniform(-0.5, 0.5, 3))
         Md = jax.jvp(lambda x: dyn.mass_matrix(plant, x), (q,), (qd,))[1]
-        W = _np(Md - 2.0 * plant.chapter_coriolis_matrix(q, qd))
+        W = to_array(Md - 2.0 * plant.chapter_coriolis_matrix(q, qd))
         worst = max(worst, float(np.abs(W + W.T).max() / np.abs(W).max()))
     return worst
 
@@ -269,7 +226,7 @@ def run(out: str, T: float) -> dict:
     jax.block_until_ready(mq)
     wall_mjx = time.perf_counter() - t0
 
-    t = _np(an.t[0])
+    t = to_array(an.t[0])
     rows = {}
     for k, name in enumerate(LAWS):
         a = _row(an.t[k], an.q[k], an.q_ref[k], an.tau[k])
@@ -279,12 +236,12 @@ def run(out: str, T: float) -> dict:
             "max_abs_q_mjx_minus_analytic_mm": 1e3 * float(jnp.max(jnp.abs(mq[k] - an.q[k]))),
             "max_abs_force_mjx_minus_analytic_N": float(jnp.max(jnp.abs(mtau[k] - an.tau[k]))),
             "closure_residual_mm": 1e3 * float(jnp.max(jnp.abs(mq[k] - mplat[k]))),
-            "mjx_reference_matches": bool(np.allclose(_np(mref[k]), _np(an.q_ref[k]), atol=1e-12)),
+            "mjx_reference_matches": bool(np.allclose(to_array(mref[k]), to_array(an.q_ref[k]), atol=1e-12)),
         }
     # computed torque from a 5 mm error: closed form of ë + 2ω ė + ω² e = 0 with ė(0) = 0
     closed = E0 * (1.0 + OMEGA_N * t) * np.exp(-OMEGA_N * t)
-    e_ct = _np(an.q_ref[4] - an.q[4])
-    e_ff = _np(an.q_ref[5] - an.q[5])
+    e_ct = to_array(an.q_ref[4] - an.q[4])
+    e_ff = to_array(an.q_ref[5] - an.q[5])
     ct_check = {
         "e0_mm": 1e3 * E0,
         "max_abs_ct_minus_closed_form_mm": 1e3 * float(np.abs(e_ct - closed[:, None]).max()),
@@ -297,9 +254,9 @@ def run(out: str, T: float) -> dict:
     fig, ax = plt.subplots(figsize=(8, 4.5))
     widths = (1.6, 1.6, 3.5, 1.2)  # PD + FF drawn wide: computed torque lies on it
     for k, name in enumerate(LAWS):
-        ax.plot(t, 1e3 * np.linalg.norm(_np(an.q_ref[k] - an.q[k]), axis=1), color=f"C{k}", lw=widths[k],
+        ax.plot(t, 1e3 * np.linalg.norm(to_array(an.q_ref[k] - an.q[k]), axis=1), color=f"C{k}", lw=widths[k],
                 alpha=0.6 if k == 2 else 1.0, label=f"{name} ({EQS[k]}), analytic")
-        ax.plot(t, 1e3 * np.linalg.norm(_np(mref[k] - mq[k]), axis=1), color=f"C{k}", ls="--", lw=1,
+        ax.plot(t, 1e3 * np.linalg.norm(to_array(mref[k] - mq[k]), axis=1), color=f"C{k}", ls="--", lw=1,
                 label=f"{name}, MJX closed chain")
     ax.set_yscale("log")
     ax.set_ylim(1e-4, None)
@@ -309,14 +266,14 @@ def run(out: str, T: float) -> dict:
                  "\n(PD + feedforward and computed torque coincide; MJX dashed lines hide under the analytic ones "
                  "for PD, PD + gravity)", fontsize=8)
     ax.legend(fontsize=7, ncol=2, loc="center right")
-    _save_fig(fig, os.path.join(out, "cp_tracking.png"))
+    save_fig(fig, os.path.join(out, "cp_tracking.png"))
 
     fig, axs = plt.subplots(1, 3, figsize=(13, 4), sharex=True)
     for i, axis in enumerate("xyz"):
         for k, name in enumerate(LAWS):
-            axs[i].plot(t, _np(an.tau[k, :, i]), color=f"C{k}", lw=widths[k], alpha=0.6 if k == 2 else 1.0,
+            axs[i].plot(t, to_array(an.tau[k, :, i]), color=f"C{k}", lw=widths[k], alpha=0.6 if k == 2 else 1.0,
                         label=f"{name}, analytic")
-            axs[i].plot(t, _np(mtau[k, :, i]), color=f"C{k}", ls="--", lw=1, label=f"{name}, MJX")
+            axs[i].plot(t, to_array(mtau[k, :, i]), color=f"C{k}", ls="--", lw=1, label=f"{name}, MJX")
         axs[i].set_xlabel("t [s]")
         axs[i].set_ylabel(rf"actuator force $F_{axis}$ [N]")
         axs[i].set_title(f"slider {i + 1} (along {axis})", fontsize=9)
@@ -325,7 +282,7 @@ def run(out: str, T: float) -> dict:
     fig.suptitle("Actuator forces on the trajectory (solid: analytic model, dashed: MJX closed chain; "
                  "PD + feedforward and computed torque coincide)", fontsize=10)
     fig.subplots_adjust(wspace=0.35)
-    _save_fig(fig, os.path.join(out, "cp_forces.png"))
+    save_fig(fig, os.path.join(out, "cp_forces.png"))
 
     fig, (a0, a1) = plt.subplots(1, 2, figsize=(12, 4.2))
     for i, axis in enumerate("xyz"):
@@ -344,7 +301,7 @@ def run(out: str, T: float) -> dict:
     a1.set_ylabel(r"$e(t) - e_0 (1 + \omega_n t) e^{-\omega_n t}$ [µm]")
     a1.set_title(r"deviation from the linear error dynamics $\ddot e + K_D \dot e + K_P e = 0$"
                  "\n(computed torque: the 1 ms zero-order hold only)", fontsize=9)
-    _save_fig(fig, os.path.join(out, "cp_computed_torque_error.png"))
+    save_fig(fig, os.path.join(out, "cp_computed_torque_error.png"))
 
     return {
         "horizon_s": T, "dt_control_s": DT, "dt_mjx_s": DT_MJX, "omega_n": OMEGA_N,
@@ -396,12 +353,8 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
     r = run(args.out, 1.0 if args.quick else 4.0)
-    md = _table(r)
-    print(md)
-    _atomic_bytes(os.path.join(args.out, "summary.md"), md.encode())
-    summary = _jsonable({"quick": args.quick, **r})
-    _atomic_bytes(os.path.join(args.out, "summary.json"), (json.dumps(summary, indent=1) + "\n").encode())
-    return summary
+    summary = {"quick": args.quick, **r}
+    return write_summary(args.out, _table(r), summary)
 
 
 if __name__ == "__main__":

@@ -33,14 +33,11 @@ Usage: python experiments/gradient_vs_gradient_free.py [--out DIR] [--quick] [--
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
-import sys
-import tempfile
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repo root
+from _common import write_text, write_json, save_fig  # puts the repo root on sys.path
 
 import jax  # noqa: E402
 
@@ -66,31 +63,6 @@ LABELS = {"adam": "gradient: Adam", "lbfgs": "gradient: L-BFGS", "cma-es": "CMA-
           "random": "random search", "optuna": "Optuna TPE"}
 COLORS = {"adam": "tab:red", "lbfgs": "tab:purple", "cma-es": "tab:blue", "random": "tab:gray",
           "optuna": "tab:green"}
-
-
-# ----------------------------------------------------------------------------- io helpers
-
-
-def _atomic_bytes(path: str, data: bytes) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _save_fig(fig, path: str) -> None:
-    import matplotlib.pyplot as plt
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    _atomic_bytes(path, buf.getvalue())
 
 
 # ----------------------------------------------------------------------------- the problem
@@ -311,7 +283,18 @@ def figure(s, path):
                  f"same loss, same budget ({st['budget']} rollouts)\nloss = CVaR₀.₉ RMS error (rad) + "
                  f"{EFFORT_WEIGHT:g} CVaR₀.₉ effort ∫‖τ‖²dt (N² m² s) over the training plants", fontsize=10)
     fig.tight_layout()
-    _save_fig(fig, path)
+    save_fig(fig, path)
+
+
+def report(s, out):
+    """Write ``s`` to OUT/summary.json, its table to summary.md (also printed) and
+    convergence.png; return ``s``."""
+    write_json(os.path.join(out, "summary.json"), s)
+    md = markdown(s)
+    write_text(os.path.join(out, "summary.md"), md)
+    figure(s, os.path.join(out, "convergence.png"))
+    print(md)
+    return s
 
 
 def main(argv=None):
@@ -326,24 +309,13 @@ def main(argv=None):
         with open(os.path.join(a.out, "summary.json")) as f:
             s = json.load(f)
         s["targets"] = targets(s)
-        _atomic_bytes(os.path.join(a.out, "summary.json"), (json.dumps(s, indent=1) + "\n").encode())
-        md = markdown(s)
-        _atomic_bytes(os.path.join(a.out, "summary.md"), md.encode())
-        figure(s, os.path.join(a.out, "convergence.png"))
-        print(md)
-        return s
+        return report(s, a.out)
     cfg = dict(QUICK if a.quick else FULL)
     if a.iters is not None:
         cfg["iters"] = a.iters
     cfg["quick"] = a.quick
     os.makedirs(a.out, exist_ok=True)
-    s = run(cfg, log=lambda m: print(m, flush=True))
-    _atomic_bytes(os.path.join(a.out, "summary.json"), (json.dumps(s, indent=1) + "\n").encode())
-    md = markdown(s)
-    _atomic_bytes(os.path.join(a.out, "summary.md"), md.encode())
-    figure(s, os.path.join(a.out, "convergence.png"))
-    print(md)
-    return s
+    return report(run(cfg, log=lambda m: print(m, flush=True)), a.out)
 
 
 if __name__ == "__main__":

@@ -36,13 +36,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import io
 import json
 import os
-import tempfile
+import sys
 import time
 
-import jax
+if os.path.dirname(os.path.abspath(__file__)) not in sys.path:  # loaded by file path (the tests)
+    sys.path.append(os.path.dirname(os.path.abspath(__file__)))
+from _common import save_fig, write_json, write_text  # noqa: E402
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
@@ -102,20 +105,6 @@ def torque_limit(plant, payload, tasks, duration):
         return jnp.max(jnp.abs(tau), axis=0)
 
     return jnp.maximum(2.0 * jnp.max(jnp.stack([peak(t) for t in tasks]), axis=0), 1.0)
-
-
-def _atomic_bytes(path: str, data: bytes) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _save_result(res, path):
@@ -318,13 +307,9 @@ def figure(s):
 
 def write(summary, out):
     os.makedirs(out, exist_ok=True)
-    _atomic_bytes(os.path.join(out, "summary.md"), markdown(summary).encode())
-    _atomic_bytes(os.path.join(out, "summary.json"), (json.dumps(summary, indent=1) + "\n").encode())
-    fig = figure(summary)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    _atomic_bytes(os.path.join(out, "learning.png"), buf.getvalue())
+    write_text(os.path.join(out, "summary.md"), markdown(summary))
+    write_json(os.path.join(out, "summary.json"), summary)
+    save_fig(figure(summary), os.path.join(out, "learning.png"))
 
 
 def main(argv=None):

@@ -38,15 +38,10 @@ Usage: python experiments/melchiorri.py [--out DIR] [--quick]   (--quick: shorte
 from __future__ import annotations
 
 import argparse
-import io
-import json
 import math
 import os
-import sys
-import tempfile
-import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repo root
+from _common import write_summary, save_fig, to_float, poles_of, fmt_poles, timed  # puts the repo root on sys.path
 
 import jax  # noqa: E402
 
@@ -95,47 +90,7 @@ ID_QF, ID_V, ID_A = 90.0, 15.0, 5.0
 ID_H = 1e-4
 
 
-# ----------------------------------------------------------------------------- io helpers
-
-
-def _atomic_bytes(path: str, data: bytes) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _save_fig(fig, path: str) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    _atomic_bytes(path, buf.getvalue())
-
-
-def _f(x) -> float:
-    return float(np.asarray(x))
-
-
-def _poles(den) -> list[complex]:
-    p = np.asarray(design.roots(jnp.asarray(den)))
-    return sorted((complex(z) for z in p), key=lambda z: (z.real, z.imag))
-
-
-def _fmt_poles(ps) -> str:
-    out, seen = [], []
-    for z in ps:
-        if any(abs(z - np.conj(s)) < 1e-9 * max(1.0, abs(z)) for s in seen) and abs(z.imag) > 0:
-            continue
-        seen.append(z)
-        out.append(f"{z.real:.4g} ± {abs(z.imag):.4g}j" if abs(z.imag) > 1e-9 * max(1.0, abs(z)) else f"{z.real:.4g}")
-    return ", ".join(out)
+# ----------------------------------------------------------------------------- helpers
 
 
 def _pair(ps):
@@ -167,7 +122,7 @@ def cascade_disturbance(out: str, T: float) -> dict:
     for i, (name, d) in enumerate(designs.items()):
         tf = design.closed_loop(d, KM, TM)
         num_d, den = np.asarray(tf.num_d), np.asarray(tf.den)
-        g = {k: _f(v) for k, v in d._asdict().items()}
+        g = {k: to_float(v) for k, v in d._asdict().items()}
         if name.startswith("position (PI)"):
             xr_seed = g["KP"] * g["kTP"]
             tr_seed = max(g["TP"], 1 / (DELTA * OMEGA_N))
@@ -183,7 +138,7 @@ def cascade_disturbance(out: str, T: float) -> dict:
         peak_i = int(np.argmax(np.abs(y_imp)))
         above = np.nonzero(np.abs(y_imp) > 0.02 * abs(y_imp[peak_i]))[0]
         recovery = float(t[above[-1]]) if len(above) else 0.0
-        ps = _poles(den)
+        ps = poles_of(den)
         slowest = 1.0 / min(-z.real for z in ps)
         res[name] = {
             "gains": g, "XR": g["XR"], "TR": g["TR"], "XR_seed_formula": xr_seed, "TR_seed_formula": tr_seed,
@@ -207,7 +162,7 @@ def cascade_disturbance(out: str, T: float) -> dict:
     a1.legend(fontsize=7)
     fig.suptitle(rf"Melchiorri cascades, $k_m$ = {KM:g}, $T_m$ = {TM:g} s, δ = {DELTA}, $ω_n$ = {OMEGA_N:g} rad/s",
                  fontsize=11)
-    _save_fig(fig, os.path.join(out, "cascade_disturbance.png"))
+    save_fig(fig, os.path.join(out, "cascade_disturbance.png"))
     res_open = {"impulse_final": float(y_open[-1]), "expected": -KM}
     return {"km": KM, "Tm": TM, "delta": DELTA, "omega_n": OMEGA_N, "XR_pva": XR_PVA, "structures": res,
             "no_control": res_open, "horizon_s": T}
@@ -226,7 +181,7 @@ def position_loop_cases(out: str) -> dict:
                                 tau=jnp.asarray(np.nan), XR=jnp.asarray(KP), TR=jnp.asarray(max(TP, 0.0)))
         tf = design.closed_loop(d, KM, TM)
         den = np.asarray(tf.den)
-        ps = _poles(den)
+        ps = poles_of(den)
         rr = design.routh(jnp.asarray(den))
         pr = _pair(ps)
         # root locus of k_m K_P (1 + s T_P)/(s² (1 + s T_m)) in K: den(K) = T_m s³ + s² + K T_P s + K
@@ -256,7 +211,7 @@ def position_loop_cases(out: str) -> dict:
         y = np.asarray(design.step_response(tf.num, tf.den, jnp.asarray(t)))
         if TP > TM:
             si = step_info(jnp.asarray(t), jnp.asarray(y), yfinal=1.0, y0=0.0)
-            entry["step"] = {k: _f(si[k]) for k in ("overshoot", "settling_time", "peak")}
+            entry["step"] = {k: to_float(si[k]) for k in ("overshoot", "settling_time", "peak")}
         else:
             entry["step"] = {"max_abs": float(np.max(np.abs(y)))}
         res[name] = entry
@@ -284,7 +239,7 @@ def position_loop_cases(out: str) -> dict:
     fig.suptitle(r"PI position loop $k_m K_P(1+sT_P)/(s^2(1+sT_m))$, root locus in $K = k_m K_P k_{TP}$ (slides 23-26)",
                  fontsize=11)
     fig.tight_layout()
-    _save_fig(fig, os.path.join(out, "position_loop_cases.png"))
+    save_fig(fig, os.path.join(out, "position_loop_cases.png"))
     return {"km": KM, "Tm": TM, "cases": res}
 
 
@@ -314,7 +269,7 @@ def state_variable_filter(out: str, T: float) -> dict:
     runs = {"clean": np.asarray(run(jnp.asarray(q))),
             "noise": np.asarray(run(jnp.asarray(q + sigma * noise))),
             "noise_literal": np.asarray(run(jnp.asarray(q + NOISE_POWER * noise)))}
-    dF, wF = (_f(v) for v in design.state_variable_filter_damping(K1, K2))
+    dF, wF = (to_float(v) for v in design.state_variable_filter_damping(K1, K2))
     tb = SVF_V / SVF_A
     first = t < tb
     acc_peak = float(np.max(runs["clean"][first, 2]))
@@ -332,7 +287,7 @@ def state_variable_filter(out: str, T: float) -> dict:
     res = {
         "k1": K1, "k2": K2, "delta_f": dF, "omega_nf": wF, "h": SVF_H, "noise_power": NOISE_POWER,
         "noise_sigma": sigma,
-        "trajectory": {"qf": SVF_Q1, "vmax": SVF_V, "amax": SVF_A, "tf": _f(ref.tf)},
+        "trajectory": {"qf": SVF_Q1, "vmax": SVF_V, "amax": SVF_A, "tf": to_float(ref.tf)},
         "acc_overshoot_pct": 100 * (acc_peak / SVF_A - 1), "acc_overshoot_pct_predicted": 100 * ov_pred,
         "clean_max_abs_error": {k: float(np.max(np.abs(e_clean[:, i]))) for i, k in enumerate(names)},
         "noise_std": {k: float(np.std(noise_only[:, i])) for i, k in enumerate(names)},
@@ -359,7 +314,7 @@ def state_variable_filter(out: str, T: float) -> dict:
     fig.suptitle(rf"State-variable filter $k_1 = k_2 = 10$ ($ω_{{nf}}$ = {wF:g} rad/s, $δ_f$ = {dF:g}), "
                  rf"trapezoidal velocity, h = {SVF_H:g} s (slides 40-41)", fontsize=11)
     fig.tight_layout()
-    _save_fig(fig, os.path.join(out, "state_variable_filter.png"))
+    save_fig(fig, os.path.join(out, "state_variable_filter.png"))
     return res
 
 
@@ -413,13 +368,13 @@ def reference_compensation(out: str, T: float) -> dict:
     cont = jax.jit(lambda ca: _rc_continuous(ref, ca, steps))
     dig = jax.jit(lambda g: _rc_digital(ref, g, steps))
     R_g = rc.TransferFunctionGains(jnp.asarray(R_NUM), jnp.asarray(R_DEN))
-    res = {"gains_full": [_f(x) for x in full], "gains_static": [_f(x) for x in static]}
+    res = {"gains_full": [to_float(x) for x in full], "gains_static": [to_float(x) for x in static]}
     # error TF E/Y_d = (1 − C_a G)/(1 + R G): numerator ((s + 10) − C_a(s)) (s + 100)
     curves = {}
     for name, ca in (("none", none), ("static", static), ("full", full)):
-        ca_poly = np.array([_f(ca.kav), _f(ca.kap)])
+        ca_poly = np.array([to_float(ca.kav), to_float(ca.kap)])
         num_e = np.polymul(np.polysub([1.0, 10.0], ca_poly), R_DEN)
-        y_c = np.asarray(cont(jnp.asarray([_f(ca.kap), _f(ca.kav)])))
+        y_c = np.asarray(cont(jnp.asarray([to_float(ca.kap), to_float(ca.kav)])))
         y_d = np.asarray(dig((R_g, ca)))
         e_c, e_d = yd - y_c, yd - y_d
         curves[name] = (y_c, e_c)
@@ -444,7 +399,7 @@ def reference_compensation(out: str, T: float) -> dict:
     fig.suptitle(r"Reference compensation, G = 1/(s + 10), R = 100(s + 10)/(s + 100) (slides 50-53), "
                  "continuous-time loop (RK4, h = 1 ms)", fontsize=11)
     fig.tight_layout()
-    _save_fig(fig, os.path.join(out, "reference_compensation.png"))
+    save_fig(fig, os.path.join(out, "reference_compensation.png"))
     return res
 
 
@@ -457,7 +412,7 @@ def decentralized_feedforward(out: str, T: float) -> dict:
     plant = plants.single_joint(m=0.0)  # linear joint, M = 0.5, b = 0.1
     jm = design.dc_motor_joint(motor.RA, motor.I, motor.kt, motor.kv, b=motor.b, I_load=plant.M,
                                b_load=plant.b, K_r=KR)
-    km, Tm = _f(jm.km), _f(jm.Tm)
+    km, Tm = to_float(jm.km), to_float(jm.Tm)
     k1, k2 = design.state_variable_filter_gains(0.7, 200.0)
     svf = casc.StateVariableFilterGains(k1, k2)
     designs = {
@@ -494,7 +449,7 @@ def decentralized_feedforward(out: str, T: float) -> dict:
     fig.suptitle(rf"Decentralized feed-forward (slides 54-58): DC motor + gearbox $K_r$ = {KR:g}, "
                  rf"quintic 0 → {FF_QF:g} rad in {FF_TF:g} s, control period {h * 1e3:g} ms", fontsize=11)
     fig.tight_layout()
-    _save_fig(fig, os.path.join(out, "decentralized_feedforward.png"))
+    save_fig(fig, os.path.join(out, "decentralized_feedforward.png"))
     return res
 
 
@@ -514,7 +469,7 @@ def inverse_dynamics(out: str, T: float) -> dict:
     edd = np.asarray(traj.qdd_ref - qdd)[:, 0]
     wn = math.sqrt(ID_KP)
     res = {"kp": ID_KP, "kd": ID_KD, "omega_n": wn, "delta": ID_KD / (2 * wn), "h": ID_H,
-           "trajectory": {"qf": ID_QF, "vmax": ID_V, "amax": ID_A, "tf": _f(ref.tf)},
+           "trajectory": {"qf": ID_QF, "vmax": ID_V, "amax": ID_A, "tf": to_float(ref.tf)},
            "position_error": [float(e.min()), float(e.max())], "velocity_error": [float(ed.min()), float(ed.max())],
            "acceleration_error": [float(edd.min()), float(edd.max())],
            "seed_position_error_axis": [-3e-3, 2e-3], "seed_velocity_error_axis": [-0.04, 0.02],
@@ -538,7 +493,7 @@ def inverse_dynamics(out: str, T: float) -> dict:
                  rf"$k_P$ = {ID_KP:g}, $k_D$ = {ID_KD:g}, control sampled every {ID_H * 1e3:g} ms (slide 85)",
                  fontsize=11)
     fig.tight_layout()
-    _save_fig(fig, os.path.join(out, "inverse_dynamics.png"))
+    save_fig(fig, os.path.join(out, "inverse_dynamics.png"))
     return res
 
 
@@ -555,7 +510,7 @@ def _table(cd, pc, svf, rcmp, dff, idc) -> str:
     for name, s in cd["structures"].items():
         L.append(f"| {name} | {s['XR_seed_formula']:.4g} | {s['XR']:.4g} | {s['TR_seed_formula']:.4g} | {s['TR']:.4g} "
                  f"| {s['step_disturbance_integral']:.5f} | {s['minus_inverse_XR']:.5f} | {s['step_disturbance_peak']:.4g} "
-                 f"| {s['impulse_recovery_2pct_s']:.3g} | {s['slowest_time_constant_s']:.3g} | {_fmt_poles(s['poles'])} |")
+                 f"| {s['impulse_recovery_2pct_s']:.3g} | {s['slowest_time_constant_s']:.3g} | {fmt_poles(s['poles'])} |")
     L += ["", f"Without control a unit impulse of d' leaves θ at {cd['no_control']['impulse_final']:.4f} rad "
           f"(seed: −k_m = {cd['no_control']['expected']:g}); with any cascade it returns to 0 (PI zero at s = 0).", ""]
     L += [f"## 2. PI position loop, the three T_P cases (k_m = {pc['km']:g}, T_m = {pc['Tm']:g} s, K = k_m K_P k_TP)", "",
@@ -563,7 +518,7 @@ def _table(cd, pc, svf, rcmp, dff, idc) -> str:
           "| seed claim | holds | asymptote σ_a (ours) | σ_a as printed −½(1/T_P − 1/T_m) | max δω_n on locus "
           "| 1/(2T_m) |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, c in pc["cases"].items():
-        L.append(f"| {name} | {c['TP']:g} | {c['K']:g} | {_fmt_poles(c['poles'])} | {c['routh_stable']} "
+        L.append(f"| {name} | {c['TP']:g} | {c['K']:g} | {fmt_poles(c['poles'])} | {c['routh_stable']} "
                  f"| {c['stable_iff_TP_gt_Tm']} | {c.get('delta_omega_n', float('nan')):.4g} | {1 / c['TP']:.4g} "
                  f"| {c.get('inv_tau', float('nan')):.4g} | {c.get('seed_claim', '')} | {c.get('seed_claim_holds', '')} "
                  f"| {c['asymptote_centroid']:.4g} | {c['seed_printed_centroid']:.4g} | {c['max_delta_omega_n_on_locus']:.4g} "
@@ -620,20 +575,6 @@ def _table(cd, pc, svf, rcmp, dff, idc) -> str:
     return "\n".join(L)
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, complex):
-        return [x.real, x.imag]
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return str(x)
-    return x
-
-
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=OUT, help="output folder (default experiments/out/melchiorri)")
@@ -643,32 +584,16 @@ def main(argv=None) -> dict:
     T_dist, T_svf, T_rc, T_ff, T_id = (3.0, 10.0, 12.0, 2.5, 10.0) if args.quick else (5.0, 10.0, 12.0, 3.0, 10.0)
 
     timings = {}
-    t0 = time.perf_counter()
-    cd = cascade_disturbance(args.out, T_dist)
-    timings["cascade_disturbance"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    pc = position_loop_cases(args.out)
-    timings["position_loop_cases"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    svf = state_variable_filter(args.out, T_svf)
-    timings["state_variable_filter"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    rcmp = reference_compensation(args.out, T_rc)
-    timings["reference_compensation"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    dff = decentralized_feedforward(args.out, T_ff)
-    timings["decentralized_feedforward"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    idc = inverse_dynamics(args.out, T_id)
-    timings["inverse_dynamics"] = time.perf_counter() - t0
-    md = _table(cd, pc, svf, rcmp, dff, idc)
-    print(md)
-    _atomic_bytes(os.path.join(args.out, "summary.md"), md.encode())
-    summary = _jsonable({"quick": args.quick, "timings_s": timings, "cascade_disturbance": cd, "position_loop_cases": pc,
-                         "state_variable_filter": svf, "reference_compensation": rcmp,
-                         "decentralized_feedforward": dff, "inverse_dynamics": idc})
-    _atomic_bytes(os.path.join(args.out, "summary.json"), (json.dumps(summary, indent=1) + "\n").encode())
-    return summary
+    cd = timed(timings, cascade_disturbance, args.out, T_dist)
+    pc = timed(timings, position_loop_cases, args.out)
+    svf = timed(timings, state_variable_filter, args.out, T_svf)
+    rcmp = timed(timings, reference_compensation, args.out, T_rc)
+    dff = timed(timings, decentralized_feedforward, args.out, T_ff)
+    idc = timed(timings, inverse_dynamics, args.out, T_id)
+    summary = {"quick": args.quick, "timings_s": timings, "cascade_disturbance": cd, "position_loop_cases": pc,
+               "state_variable_filter": svf, "reference_compensation": rcmp,
+               "decentralized_feedforward": dff, "inverse_dynamics": idc}
+    return write_summary(args.out, _table(cd, pc, svf, rcmp, dff, idc), summary)
 
 
 if __name__ == "__main__":

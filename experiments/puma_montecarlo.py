@@ -54,15 +54,12 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import io
 import json
 import math
 import os
-import sys
-import tempfile
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repo root
+from _common import write_text, write_json, save_fig  # puts the repo root on sys.path
 
 import jax  # noqa: E402
 
@@ -103,35 +100,6 @@ TRAIN_KEY, HELDOUT_KEY = 0, 1
 FULL = dict(samples=10_000, chunk=500, train=16, iters=30, lr=0.05, dt=0.004, duration=1.0, move=0.8, laws=LAWS)
 QUICK = dict(samples=256, chunk=64, train=8, iters=8, lr=0.1, dt=0.004, duration=0.4, move=0.3,
              laws=("computed_torque",))
-
-
-# ----------------------------------------------------------------------------- io helpers
-
-
-def _atomic_bytes(path: str, data: bytes) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _write_json(path, obj) -> None:
-    _atomic_bytes(path, (json.dumps(obj, indent=1) + "\n").encode())
-
-
-def _save_fig(fig, path: str) -> None:
-    import matplotlib.pyplot as plt
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    _atomic_bytes(path, buf.getvalue())
 
 
 # ----------------------------------------------------------------------------- set-up
@@ -323,7 +291,7 @@ def run(cfg, out, *, force=False, log=print) -> dict:
                         computations=0, wall_s={}, runs=[])
     this_run = dict(computed=[], reused=[])
     manifest["runs"].append(this_run)
-    _write_json(manifest_path, manifest)
+    write_json(manifest_path, manifest)
 
     key = jax.random.key(MC_KEY)
     s = spec()
@@ -355,10 +323,10 @@ def run(cfg, out, *, force=False, log=print) -> dict:
         manifest["computations"] += 1
         manifest["wall_s"][str(i)] = time.perf_counter() - t0
         this_run["computed"].append(i)
-        _write_json(manifest_path, manifest)
+        write_json(manifest_path, manifest)
         log(f"  chunk {i + 1}/{n_chunks}: samples {lo}..{hi - 1} in {manifest['wall_s'][str(i)]:.1f} s")
     t_mc = time.perf_counter() - t_mc
-    _write_json(manifest_path, manifest)
+    write_json(manifest_path, manifest)
 
     summary = mc.summarise(chunk_dir, n_chunks, labels, list(GOALS), [1e3, 1e3])
     arrays = mc.summary_arrays(chunk_dir, n_chunks, labels)
@@ -372,9 +340,9 @@ def run(cfg, out, *, force=False, log=print) -> dict:
                     computations_total=manifest["computations"]),
         wall_s=dict(total=time.perf_counter() - t_start, tuning_and_designs=t_tune, monte_carlo=t_mc,
                     per_chunk_mean=float(np.mean(list(manifest["wall_s"].values()))) if manifest["wall_s"] else None))
-    _write_json(os.path.join(out, "summary.json"), summary)
+    write_json(os.path.join(out, "summary.json"), summary)
     md = markdown(summary)
-    _atomic_bytes(os.path.join(out, "summary.md"), md.encode())
+    write_text(os.path.join(out, "summary.md"), md)
     histograms(arrays, summary, os.path.join(out, "histograms.png"))
     print(md)
     return summary
@@ -467,7 +435,7 @@ def histograms(arrays, s, path):
                  f"(payload 0–5 kg, link masses ±20 %, friction ×0.5–2, sensor noise; dashed = CVaR₀.₉; "
                  f"{st['duration']:g} s at dt = {st['dt'] * 1e3:g} ms)", fontsize=10)
     fig.tight_layout()
-    _save_fig(fig, path)
+    save_fig(fig, path, dpi=110)
 
 
 def main(argv=None):

@@ -27,17 +27,18 @@ from __future__ import annotations
 import argparse
 import ast
 import datetime
-import json
 import os
 import platform
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
+if HERE not in sys.path:  # loaded by file path (the tests), not run as a script
+    sys.path.append(HERE)
+from _common import ROOT, write_json  # noqa: E402
+
 OUT_ROOT = os.path.join(HERE, "out")
 # the experiments of the README, in the order they are run; others found are run after them
 EXPECTED = ("seed_loops", "melchiorri", "taghirad", "rx60_paper", "cartesian_parallel", "puma_montecarlo",
@@ -121,23 +122,6 @@ def command(e: dict, out_root: str, quick: bool, force: bool) -> tuple[list[str]
 
 
 # ----------------------------------------------------------------------------- running
-def atomic_write_json(path: str, obj) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(obj, f, indent=1)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _show(path: str) -> str:
     """A path as printed and recorded: relative to the repository root where it lies under it."""
     if not os.path.isabs(path):
@@ -221,6 +205,7 @@ def run_all(selected: list[dict], out_root: str, *, quick=False, force=False, ti
                started=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
                python=sys.version.split()[0], platform=platform.platform(), wall_s=None, results=[], failed=[])
     path = os.path.join(out_root, "run_all.json")
+    os.makedirs(out_root, exist_ok=True)
     t0 = time.perf_counter()
     todo = [e for e in selected if e["status"] == "run"]
     status = 0
@@ -238,7 +223,7 @@ def run_all(selected: list[dict], out_root: str, *, quick=False, force=False, ti
                 print(f"    ok ({row['wall_s']:.1f} s)", flush=True)
             doc["failed"] = [r["name"] for r in doc["results"] if r["status"] in FAILED]
             doc["wall_s"] = time.perf_counter() - t0
-            atomic_write_json(path, doc)
+            write_json(path, doc)
     except _Interrupted as ie:
         doc["results"].append(ie.row)
         status = 130
@@ -246,7 +231,7 @@ def run_all(selected: list[dict], out_root: str, *, quick=False, force=False, ti
         status = 130
     doc["failed"] = [r["name"] for r in doc["results"] if r["status"] in FAILED]
     doc["wall_s"] = time.perf_counter() - t0
-    atomic_write_json(path, doc)
+    write_json(path, doc)
     print()
     print(table(doc["results"]))
     print(f"wrote {_show(path)}")

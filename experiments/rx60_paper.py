@@ -42,16 +42,11 @@ shorter tuning horizon and fewer iterations; the paper's 10 s CT runs are kept).
 from __future__ import annotations
 
 import argparse
-import io
-import json
-import math
 import os
-import sys
-import tempfile
 import time
 import warnings
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repo root
+from _common import ROOT, write_summary, save_fig, to_array  # puts the repo root on sys.path
 
 import jax  # noqa: E402
 
@@ -75,7 +70,6 @@ from robjax.plants import rx60  # noqa: E402
 from robjax.simulate import band_limited_noise, disturbance_key, noise, simulate  # noqa: E402
 from tuning import goals  # noqa: E402
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "experiments", "out", "rx60_paper")
 STORED_CT = os.path.join(ROOT, "experiments", "results", "tuning_robust_part_rx60_rx60_ct_result.json")
 
@@ -92,36 +86,11 @@ HELDOUT_KEYS = tuple(range(1, 9))
 JOINTS = ("joint 1", "joint 2", "joint 3")
 
 
-# ----------------------------------------------------------------------------- io helpers
-
-
-def _atomic_bytes(path: str, data: bytes) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _save_fig(fig, path: str) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    _atomic_bytes(path, buf.getvalue())
-
-
-def _np(x):
-    return np.asarray(x, dtype=float)
+# ----------------------------------------------------------------------------- helpers
 
 
 def _mat(x) -> list:
-    return _np(x).tolist()
+    return to_array(x).tolist()
 
 
 def _poles(p) -> list[complex]:
@@ -129,7 +98,7 @@ def _poles(p) -> list[complex]:
 
 
 def _fmt_mat(M, digits=4) -> str:
-    M = _np(M)
+    M = to_array(M)
     return "<br>".join("[" + ", ".join(f"{v:.{digits}f}" for v in row) + "]" for row in M)
 
 
@@ -138,26 +107,12 @@ def _fmt_poles(ps) -> str:
                      for z in ps if z.imag >= -1e-6)
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, complex):
-        return [x.real, x.imag]
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return str(x)
-    return x
-
-
 def _metrics(t, e, tau) -> dict:
     """RMS of ‖e‖ (rad), ∫‖τ‖² dt and the per-joint peak |τ|."""
     t, e, tau = jnp.asarray(t), jnp.asarray(e), jnp.asarray(tau)
     return {"rms_error_rad": float(metrics.rms_error(t, e)),
             "effort_N2m2s": float(metrics.control_effort(t, tau)),
-            "peak_torque_Nm": _np(jnp.max(jnp.abs(tau), axis=0)).tolist()}
+            "peak_torque_Nm": to_array(jnp.max(jnp.abs(tau), axis=0)).tolist()}
 
 
 # ----------------------------------------------------------------------------- 1. the model
@@ -174,9 +129,9 @@ def model_section(arm) -> dict:
         return lin, gains, A_cl, dyn.mass_matrix(arm, q_eq), design.controllability_rank(lin.A, lin.B)
 
     lin, gains, A_cl, J, rank = terms(arm)
-    cl = design.pole_summary(np.linalg.eigvals(_np(A_cl)))
-    A, B = _np(lin.A), _np(lin.B)
-    K1, K2 = _np(gains.k1), _np(gains.k2)
+    cl = design.pole_summary(np.linalg.eigvals(to_array(A_cl)))
+    A, B = to_array(lin.A), to_array(lin.B)
+    K1, K2 = to_array(gains.k1), to_array(gains.k2)
     ol_ours = _poles(np.linalg.eigvals(A))
     ol_paper = _poles(np.linalg.eigvals(RX.PAPER_A))
     lam1, lam2 = design.lambda_from_poles(jnp.asarray(POLE_LINEAR), 3)
@@ -186,10 +141,10 @@ def model_section(arm) -> dict:
         mask[ij] = False
     return {
         "theta_eq_deg": np.rad2deg(RX.THETA_EQ).tolist(),
-        "lambda1": _np(lam1).tolist(), "lambda2": _np(lam2).tolist(),
+        "lambda1": to_array(lam1).tolist(), "lambda2": to_array(lam2).tolist(),
         "paper": {"A": _mat(RX.PAPER_A), "B": _mat(RX.PAPER_B), "K1": _mat(RX.PAPER_K1), "K2": _mat(RX.PAPER_K2)},
         "ours": {"A": A.tolist(), "B": B.tolist(), "K1": K1.tolist(), "K2": K2.tolist(),
-                 "J": _mat(J), "u_eq": _np(lin.u_eq).tolist()},
+                 "J": _mat(J), "u_eq": to_array(lin.u_eq).tolist()},
         "max_abs_diff": {"A": float(np.abs(A - RX.PAPER_A).max()), "B": float(np.abs(B - RX.PAPER_B).max()),
                          "K1": float(np.abs(K1 - RX.PAPER_K1).max()), "K2": float(np.abs(K2 - RX.PAPER_K2).max())},
         # every entry but the paper's asymmetric J12/J21 pair (our J is symmetric: the mean)
@@ -212,7 +167,7 @@ def linear_section(out: str, arm, gains, T: float) -> dict:
     law = EquilibriumStateFeedback(arm, q_eq)
     x0 = (jnp.zeros(3), jnp.zeros(3))
     tr = simulate(arm, law, gains, tj.setpoint(q_eq), x0, dt=DT, duration=T)
-    t, q, tau = _np(tr.t), np.rad2deg(_np(tr.q)), _np(tr.tau)
+    t, q, tau = to_array(tr.t), np.rad2deg(to_array(tr.q)), to_array(tr.tau)
     final = q[-1]
     settle = []
     for j in range(3):  # 2 % of the 45° move
@@ -232,7 +187,7 @@ def linear_section(out: str, arm, gains, T: float) -> dict:
     a1.set_ylabel("joint torque U [N m]")
     a1.set_title(r"torques $U = G(\theta_{eq}) + K_1\varphi + K_2\dot\varphi$", fontsize=9)
     a1.legend(fontsize=8)
-    _save_fig(fig, os.path.join(out, "rx60_linear.png"))
+    save_fig(fig, os.path.join(out, "rx60_linear.png"))
     return {"horizon_s": T, "final_deg": final.tolist(), "max_final_error_deg": float(np.abs(final - 45.0).max()),
             "overshoot_deg": float(np.max(q - 45.0)), "settling_2pct_s": settle,
             "peak_torque_Nm": np.abs(tau).max(0).tolist(), "diverged": bool(tr.diverged)}
@@ -282,7 +237,7 @@ def ct_section(out: str, arm) -> dict:
     g = design.computed_torque_gains(1.0, -POLE_CT, n=3)  # ζ = 1, ω_n = 4: Λ1 = 8 I, Λ2 = 16 I
     gains = PDGains(jnp.asarray(g.kp), jnp.asarray(g.kd))
     A_cl = jax.jit(lambda p, g: design.closed_loop_matrix(p, ComputedTorque(p), g, q_des))(arm, gains)
-    cl = design.pole_summary(np.linalg.eigvals(_np(A_cl)))
+    cl = design.pole_summary(np.linalg.eigvals(to_array(A_cl)))
     run = _ct_rollout_fn()
     clean = run(arm, gains, q_des, jnp.zeros(3))
     amplitude = jnp.max(jnp.abs(clean.tau), axis=0)
@@ -298,23 +253,23 @@ def ct_section(out: str, arm) -> dict:
     pva_noisy_q, pva_noisy_tau = pva_run(std)
     accel = _pva_rollout(arm, pva, pva_g, q_des, jnp.zeros(3), 1)[2]
     f_pva = lambda x: jnp.concatenate([x[3:], accel(x[:3], x[3:], jnp.zeros(3))[0]])  # noqa: E731
-    pva_poles = _poles(np.linalg.eigvals(_np(jax.jacfwd(f_pva)(jnp.concatenate([q_des, jnp.zeros(3)])))))
+    pva_poles = _poles(np.linalg.eigvals(to_array(jax.jacfwd(f_pva)(jnp.concatenate([q_des, jnp.zeros(3)])))))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # the divergence warning is the point
         sampled = simulate(arm, pva, pva_g, tj.setpoint(q_des), (jnp.zeros(3), jnp.zeros(3)), dt=DT, duration=1.0)
 
-    t = _np(clean.t)
-    deg = lambda x: np.rad2deg(_np(x))  # noqa: E731
-    e_clean, e_noisy = _np(clean.q_ref - clean.q), _np(noisy.q_ref - noisy.q)
+    t = to_array(clean.t)
+    deg = lambda x: np.rad2deg(to_array(x))  # noqa: E731
+    e_clean, e_noisy = to_array(clean.q_ref - clean.q), to_array(noisy.q_ref - noisy.q)
     tail = t >= 5.0  # after the transient: the disturbance-driven error
     res = {
-        "theta_des_deg": THETA_DES_DEG, "horizon_s": T_CT, "kp": np.diag(_np(gains.kp)).tolist(),
-        "kd": np.diag(_np(gains.kd)).tolist(),
+        "theta_des_deg": THETA_DES_DEG, "horizon_s": T_CT, "kp": np.diag(to_array(gains.kp)).tolist(),
+        "kd": np.diag(to_array(gains.kd)).tolist(),
         "closed_loop_poles": _poles(cl.poles),
         "closed_loop_max_pole_error": float(design.match_poles(cl.poles, np.full(6, POLE_CT))),
         "disturbance": {"fraction": NOISE_FRACTION, "sample_time_s": NOISE_SAMPLE_TIME,
-                        "bandwidth_hz": BANDWIDTH_HZ, "input_amplitude_Nm": _np(amplitude).tolist(),
-                        "std_Nm": _np(std).tolist(), "key": NOISE_KEY},
+                        "bandwidth_hz": BANDWIDTH_HZ, "input_amplitude_Nm": to_array(amplitude).tolist(),
+                        "std_Nm": to_array(std).tolist(), "key": NOISE_KEY},
         "clean": {"final_deg": deg(clean.q[-1]).tolist(), **_metrics(clean.t, e_clean, clean.tau),
                   "diverged": bool(clean.diverged)},
         "disturbed": {"final_deg": deg(noisy.q[-1]).tolist(), **_metrics(noisy.t, e_noisy, noisy.tau),
@@ -324,10 +279,10 @@ def ct_section(out: str, arm) -> dict:
             "ka": "I (paper)", "closed_loop_poles": pva_poles,
             "closed_loop_max_pole_error": float(design.match_poles(np.asarray(pva_poles), np.full(6, POLE_CT))),
             "clean_max_abs_diff_vs_ct_deg": float(np.abs(deg(pva_clean_q) - deg(clean.q)).max()),
-            "clean_max_abs_torque_diff_vs_ct_Nm": float(np.abs(_np(pva_clean_tau) - _np(clean.tau)).max()),
+            "clean_max_abs_torque_diff_vs_ct_Nm": float(np.abs(to_array(pva_clean_tau) - to_array(clean.tau)).max()),
             "disturbed_max_abs_diff_vs_ct_deg": float(np.abs(deg(pva_noisy_q) - deg(noisy.q)).max()),
             "disturbed_tail_rms_error_deg": np.rad2deg(
-                np.sqrt(((_np(pva_noisy_q) - _np(q_des))[tail] ** 2).mean(0))).tolist(),
+                np.sqrt(((to_array(pva_noisy_q) - to_array(q_des))[tail] ** 2).mean(0))).tolist(),
             "sampled_backward_difference_diverged": bool(sampled.diverged),
         },
     }
@@ -336,8 +291,8 @@ def ct_section(out: str, arm) -> dict:
     for j in range(3):
         axs[0, 0].plot(t, deg(clean.q[:, j]), label=rf"$\theta_{j + 1}$")
         axs[0, 1].plot(t, deg(noisy.q[:, j]), label=rf"$\theta_{j + 1}$")
-        axs[1, 0].plot(t, _np(clean.tau[:, j]), label=rf"$U_{j + 1}$")
-        axs[1, 1].plot(t, _np(noisy.tau[:, j]), lw=0.7, label=rf"$U_{j + 1}$")
+        axs[1, 0].plot(t, to_array(clean.tau[:, j]), label=rf"$U_{j + 1}$")
+        axs[1, 1].plot(t, to_array(noisy.tau[:, j]), lw=0.7, label=rf"$U_{j + 1}$")
     for a in axs[0]:
         a.axhline(THETA_DES_DEG, color="0.6", ls="--", lw=0.8, label=r"$\theta_{des}$ = 10°")
         a.set_ylabel("joint angle [deg]")
@@ -347,10 +302,10 @@ def ct_section(out: str, arm) -> dict:
     fig.suptitle(r"Computed torque (eq. 21), 0 → 10°, poles at −4 ($\Lambda_1 = 8I$, $\Lambda_2 = 16I$)", fontsize=10)
     axs[0, 0].set_title("no disturbance (paper Figs. 4-5)", fontsize=9)
     axs[0, 1].set_title(f"band-limited torque noise ({BANDWIDTH_HZ:g} Hz), std = 40 % of max|U|\n= "
-                        f"[{', '.join(f'{v:.2f}' for v in _np(std))}] N m (paper Figs. 6-7)", fontsize=9)
+                        f"[{', '.join(f'{v:.2f}' for v in to_array(std))}] N m (paper Figs. 6-7)", fontsize=9)
     for a in axs.ravel():
         a.legend(fontsize=7, loc="best")
-    _save_fig(fig, os.path.join(out, "rx60_computed_torque.png"))
+    save_fig(fig, os.path.join(out, "rx60_computed_torque.png"))
 
     fig, (a0, a1) = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for j in range(3):
@@ -366,7 +321,7 @@ def ct_section(out: str, arm) -> dict:
         a.set_xlabel("t [s]")
         a.legend(fontsize=7, ncol=2)
     a0.set_ylabel("joint angle [deg]")
-    _save_fig(fig, os.path.join(out, "rx60_pva.png"))
+    save_fig(fig, os.path.join(out, "rx60_pva.png"))
     res["_gains"] = gains
     res["_std"] = std
     return res
@@ -411,15 +366,15 @@ def tuned_section(out: str, arm, gains, std, steps: int, iters: int) -> dict:
     for name, g in (("analytic (poles −4)", gains), ("tuned here (equal effort)", tuned),
                     ("tuned by tune_robust (rx60_ct)", stored_g)):
         rows[name], first[name] = heldout(g)
-        rows[name]["kp"] = np.diag(_np(g.kp)).tolist()
-        rows[name]["kd"] = np.diag(_np(g.kd)).tolist()
+        rows[name]["kp"] = np.diag(to_array(g.kp)).tolist()
+        rows[name]["kd"] = np.diag(to_array(g.kd)).tolist()
 
     t = np.arange(steps) * DT_TUNE
     fig, (a0, a1) = plt.subplots(1, 2, figsize=(11, 4))
     for k, (name, r) in enumerate(first.items()):
-        err = np.rad2deg(np.linalg.norm(_np(r[3]) - _np(q_des), axis=1))
+        err = np.rad2deg(np.linalg.norm(to_array(r[3]) - to_array(q_des), axis=1))
         a0.plot(t, err, color=f"C{k}", lw=1, label=name)
-        a1.plot(t, np.linalg.norm(_np(r[4]), axis=1), color=f"C{k}", lw=0.8, label=name)
+        a1.plot(t, np.linalg.norm(to_array(r[4]), axis=1), color=f"C{k}", lw=0.8, label=name)
     a0.set_yscale("log")
     a0.set_xlabel("t [s]")
     a0.set_ylabel(r"tracking error $\|\theta_{des} - \theta\|$ [deg]")
@@ -430,7 +385,7 @@ def tuned_section(out: str, arm, gains, std, steps: int, iters: int) -> dict:
     a1.set_ylabel(r"torque norm $\|U\|$ [N m]")
     a1.set_title("effort: analytic vs tuned gains", fontsize=9)
     a1.legend(fontsize=7)
-    _save_fig(fig, os.path.join(out, "rx60_tuned.png"))
+    save_fig(fig, os.path.join(out, "rx60_tuned.png"))
     return {"dt_s": DT_TUNE, "horizon_s": steps * DT_TUNE, "iters": iters, "train_key": NOISE_KEY,
             "heldout_keys": list(HELDOUT_KEYS), "effort_limit_train": train_eff, "tune_wall_s": wall,
             "constraint_at_end": {k: float(v) for k, v in result.constraints.items()},
@@ -519,13 +474,9 @@ def main(argv=None) -> dict:
     walls["computed_torque"] = time.perf_counter() - t0 - sum(walls.values())
     tu = tuned_section(args.out, arm, ct.pop("_gains"), ct.pop("_std"), tune_steps, tune_iters)
     walls["tuned"] = time.perf_counter() - t0 - sum(walls.values())
-    md = _table(m, lin, ct, tu)
-    print(md)
-    _atomic_bytes(os.path.join(args.out, "summary.md"), md.encode())
-    summary = _jsonable({"quick": args.quick, "model": m, "linear": lin, "computed_torque": ct, "tuned": tu,
-                         "wall_s": time.perf_counter() - t0, "section_wall_s": walls})
-    _atomic_bytes(os.path.join(args.out, "summary.json"), (json.dumps(summary, indent=1) + "\n").encode())
-    return summary
+    summary = {"quick": args.quick, "model": m, "linear": lin, "computed_torque": ct, "tuned": tu,
+               "wall_s": time.perf_counter() - t0, "section_wall_s": walls}
+    return write_summary(args.out, _table(m, lin, ct, tu), summary)
 
 
 if __name__ == "__main__":

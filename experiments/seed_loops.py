@@ -33,14 +33,10 @@ Usage: python experiments/seed_loops.py [--out DIR] [--quick]   (--quick: short 
 from __future__ import annotations
 
 import argparse
-import io
-import json
 import math
 import os
-import sys
-import tempfile
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repo root
+from _common import write_summary, save_fig, to_float, poles_of, fmt_poles  # puts the repo root on sys.path
 
 import jax  # noqa: E402
 
@@ -76,53 +72,12 @@ DELTA, OMEGA_N, XR_PVA = 0.7, 4.0, 100.0
 DT = 1e-3
 
 
-# ----------------------------------------------------------------------------- io helpers
-
-
-def _atomic_bytes(path: str, data: bytes) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _save_fig(fig, path: str) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    _atomic_bytes(path, buf.getvalue())
-
-
-def _f(x) -> float:
-    return float(np.asarray(x))
+# ----------------------------------------------------------------------------- helpers
 
 
 def _info(t, y, yfinal=1.0) -> dict:
     d = step_info(jnp.asarray(t), jnp.asarray(y), yfinal=yfinal, y0=0.0)
-    return {k: _f(d[k]) for k in ("overshoot", "settling_time", "rise_time", "peak")}
-
-
-def _poles(den) -> list[complex]:
-    p = np.asarray(design.roots(jnp.asarray(den)))
-    return sorted((complex(z) for z in p), key=lambda z: (z.real, z.imag))
-
-
-def _fmt_poles(ps) -> str:
-    # show one of each conjugate pair as a ± b j
-    out, seen = [], []
-    for z in ps:
-        if any(abs(z - np.conj(s)) < 1e-9 * max(1.0, abs(z)) for s in seen) and abs(z.imag) > 0:
-            continue
-        seen.append(z)
-        out.append(f"{z.real:.4g} ± {abs(z.imag):.4g}j" if abs(z.imag) > 1e-9 * max(1.0, abs(z)) else f"{z.real:.4g}")
-    return ", ".join(out)
+    return {k: to_float(d[k]) for k in ("overshoot", "settling_time", "rise_time", "peak")}
 
 
 # ----------------------------------------------------------------------------- rollouts
@@ -149,12 +104,12 @@ def _rollout(plant, law, gains, duration):
 
 
 def lecture10(out: str, T: float) -> dict:
-    kd_crit = _f(design.pd_critical_kd(M, B, KP_LOCUS))
+    kd_crit = to_float(design.pd_critical_kd(M, B, KP_LOCUS))
     kds = np.concatenate([np.linspace(0.0, 12.0, 601), [kd_crit]])
     # characteristic polynomial M s² + b s + k_P + k_D s: den + k_D num with num = s
     locus = np.asarray(design.root_locus(jnp.array([1.0, 0.0]), jnp.array([M, B, KP_LOCUS]), jnp.asarray(kds)))
     crit_poles = locus[-1]
-    zeta_c, wn_c = (_f(v) for v in design.pd_damping(M, B, KP_LOCUS, kd_crit))
+    zeta_c, wn_c = (to_float(v) for v in design.pd_damping(M, B, KP_LOCUS, kd_crit))
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
     for j in range(locus.shape[1]):
@@ -168,7 +123,7 @@ def lecture10(out: str, T: float) -> dict:
     ax.set_ylabel("Im s")
     ax.set_title(rf"PD root locus in $k_D \in [0, 12]$, $k_P = {KP_LOCUS:g}$, M = {M}, b = {B}")
     ax.legend(fontsize=8, loc="upper left")
-    _save_fig(fig, os.path.join(out, "pd_root_locus.png"))
+    save_fig(fig, os.path.join(out, "pd_root_locus.png"))
 
     # PD vs PID example
     t = np.arange(int(round(T / DT))) * DT
@@ -202,7 +157,7 @@ def lecture10(out: str, T: float) -> dict:
     ax.set_title(rf"Lecture 10: $k_P = {KP_EX}$, $k_D = {KD_EX:g}$, $k_I = {KI_EX:g}$"
                  rf" (max |TF − sim|: PD {err_pd:.1e}, PID {err_pid:.1e})", fontsize=9)
     ax.legend(fontsize=7)
-    _save_fig(fig, os.path.join(out, "pd_vs_pid_step.png"))
+    save_fig(fig, os.path.join(out, "pd_vs_pid_step.png"))
 
     return {
         "kp_locus": KP_LOCUS,
@@ -212,11 +167,11 @@ def lecture10(out: str, T: float) -> dict:
         "critical_zeta": zeta_c,
         "critical_omega_n": wn_c,
         "example": {"kp": KP_EX, "kd": KD_EX, "ki": KI_EX,
-                    "pd_zeta": _f(design.pd_damping(M, B, KP_EX, KD_EX)[0])},
-        "pd": {"poles": _poles(den_pd), "tf": _info(t, y_pd_tf), "sim": _info(t, y_pd_sim),
+                    "pd_zeta": to_float(design.pd_damping(M, B, KP_EX, KD_EX)[0])},
+        "pd": {"poles": poles_of(den_pd), "tf": _info(t, y_pd_tf), "sim": _info(t, y_pd_sim),
                "max_abs_tf_minus_sim": err_pd,
                "gravity_final_error": float(1.0 - y_pd_grav[-1])},
-        "pid": {"poles": _poles(den_pid), "tf": _info(t, y_pid_tf), "sim": _info(t, y_pid_sim),
+        "pid": {"poles": poles_of(den_pid), "tf": _info(t, y_pid_tf), "sim": _info(t, y_pid_sim),
                 "max_abs_tf_minus_sim": err_pid,
                 "gravity_final_error": float(1.0 - y_pid_grav[-1])},
         "horizon_s": T,
@@ -227,7 +182,7 @@ def lecture10(out: str, T: float) -> dict:
 
 
 def routh_region(out: str, T: float) -> dict:
-    ki_max = _f(design.pid_ki_max(M, B, KP_EX, KD_EX))
+    ki_max = to_float(design.pid_ki_max(M, B, KP_EX, KD_EX))
     kis = np.linspace(0.02 * ki_max, 2.0 * ki_max, 400)
     polys = jax.vmap(lambda ki: design.pid_characteristic_polynomial(M, B, design.PIDGains(KP_EX, ki, KD_EX)))(
         jnp.asarray(kis))
@@ -244,7 +199,7 @@ def routh_region(out: str, T: float) -> dict:
         ki = f * ki_max
         coeffs = jnp.asarray([M, B + KD_EX, KP_EX, ki])
         rr = design.routh(coeffs)
-        ps = _poles(coeffs)
+        ps = poles_of(coeffs)
         ts, y = _rollout(joint0, PID(), CtlPIDGains(jnp.asarray(KP_EX), jnp.asarray(ki), jnp.asarray(KD_EX)), T)
         n4 = len(y) // 4  # envelope of |θ - 1| over [T/4, T/2) and [3T/4, T): < 1 decays, > 1 grows
         early, late = float(np.max(np.abs(1.0 - y[n4:2 * n4]))), float(np.max(np.abs(1.0 - y[3 * n4:])))
@@ -275,7 +230,7 @@ def routh_region(out: str, T: float) -> dict:
     a1.set_ylabel(r"$\theta$ [rad] (unit step, m = 0)")
     a1.set_title("simulate: PID just inside / outside the Routh bound", fontsize=10)
     a1.legend(fontsize=8)
-    _save_fig(fig, os.path.join(out, "pid_routh.png"))
+    save_fig(fig, os.path.join(out, "pid_routh.png"))
 
     for c in cases.values():
         del c["t"], c["y"]
@@ -302,19 +257,19 @@ def cascades(out: str, T: float) -> dict:
         dc = float(num[-1] / den[-1])
         y = np.asarray(design.step_response(jnp.asarray(num), jnp.asarray(den), jnp.asarray(t)))
         res[name] = {
-            "gains": {k: _f(v) for k, v in d._asdict().items()},
+            "gains": {k: to_float(v) for k, v in d._asdict().items()},
             "num": num.tolist(), "den": den.tolist(), "dc_gain": dc,
-            "poles": _poles(den), "zeros": _poles(num),
-            "XR": _f(d.XR), "TR": _f(d.TR), "step": _info(t, y, yfinal=dc),
+            "poles": poles_of(den), "zeros": poles_of(num),
+            "XR": to_float(d.XR), "TR": to_float(d.TR), "step": _info(t, y, yfinal=dc),
         }
-        ax.plot(t, y, label=f"{name}: X_R = {_f(d.XR):.3g}")
+        ax.plot(t, y, label=f"{name}: X_R = {to_float(d.XR):.3g}")
     ax.axhline(1.0, color="0.6", lw=0.8)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(r"$\theta / \theta_r$ (unit step)")
     ax.set_title(rf"Melchiorri cascades, $k_m = {KM:g}$, $T_m = {TM:g}$ s, δ = {DELTA}, $ω_n$ = {OMEGA_N:g} rad/s",
                  fontsize=10)
     ax.legend(fontsize=8)
-    _save_fig(fig, os.path.join(out, "cascade_steps.png"))
+    save_fig(fig, os.path.join(out, "cascade_steps.png"))
     return {"km": KM, "Tm": TM, "delta": DELTA, "omega_n": OMEGA_N, "XR_pva": XR_PVA,
             "designed_complex_poles": [-DELTA * OMEGA_N, OMEGA_N * math.sqrt(1 - DELTA**2)],
             "structures": res, "horizon_s": T}
@@ -335,7 +290,7 @@ def _table(l10: dict, rr: dict, cc: dict) -> str:
           "| max abs(TF - sim) | final error with gravity [rad] |", "|---|---|---|---|---|---|---|---|"]
     for k in ("pd", "pid"):
         d = l10[k]
-        L.append(f"| {k.upper()} | {_fmt_poles(d['poles'])} | {d['tf']['overshoot']:.4f} | {d['sim']['overshoot']:.4f} "
+        L.append(f"| {k.upper()} | {fmt_poles(d['poles'])} | {d['tf']['overshoot']:.4f} | {d['sim']['overshoot']:.4f} "
                  f"| {d['tf']['settling_time']:.4f} | {d['sim']['settling_time']:.4f} "
                  f"| {d['max_abs_tf_minus_sim']:.2e} | {d['gravity_final_error']:.4g} |")
     L += ["", f"Horizon {l10['horizon_s']:g} s, dt = {DT:g} s, RK4.  sim: PDGravity (exact gravity compensation) "
@@ -348,7 +303,7 @@ def _table(l10: dict, rr: dict, cc: dict) -> str:
     L += ["| K_I | poles | Routh stable | RHP roots | max abs(θ - 1), [T/4, T/2) | max abs(θ - 1), [3T/4, T) "
           "| late / early | exp(max Re p · T/2) |", "|---|---|---|---|---|---|---|---|"]
     for name, c in rr["cases"].items():
-        L.append(f"| {c['factor']:g} x bound = {c['ki']:.4f} ({name}) | {_fmt_poles(c['poles'])} | {c['routh_stable']} "
+        L.append(f"| {c['factor']:g} x bound = {c['ki']:.4f} ({name}) | {fmt_poles(c['poles'])} | {c['routh_stable']} "
                  f"| {c['routh_n_rhp']} | {c['envelope_early']:.4g} | {c['envelope_late']:.4g} | {c['envelope_ratio']:.4g} "
                  f"| {c['envelope_ratio_predicted']:.4g} |")
     L += ["", f"Rollouts: gravity-free joint, unit step, horizon {rr['horizon_s']:g} s.", ""]
@@ -360,24 +315,12 @@ def _table(l10: dict, rr: dict, cc: dict) -> str:
     for name, s in cc["structures"].items():
         g = s["gains"]
         gs = ", ".join(f"{k} = {g[k]:.4g}" for k in ("KP", "TP", "KV", "TV", "KA", "TA") if k in g)
-        L.append(f"| {name} | {gs} | {s['XR']:.4g} | {s['TR']:.4g} | {_fmt_poles(s['poles'])} "
-                 f"| {_fmt_poles(s['zeros'])} | {s['step']['overshoot']:.3f} | {s['step']['settling_time']:.4f} |")
+        L.append(f"| {name} | {gs} | {s['XR']:.4g} | {s['TR']:.4g} | {fmt_poles(s['poles'])} "
+                 f"| {fmt_poles(s['zeros'])} | {s['step']['overshoot']:.3f} | {s['step']['settling_time']:.4f} |")
     L += ["", f"X_R for the acceleration cascade is a design input ({cc['XR_pva']:g}); step responses from "
           "robjax.design.step_response of closed_loop(design, k_m, T_m); overshoot / settling from "
           "robjax.metrics.step_info.", ""]
     return "\n".join(L)
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, complex):
-        return [x.real, x.imag]
-    if isinstance(x, float) and not math.isfinite(x):
-        return str(x)
-    return x
 
 
 def main(argv=None) -> dict:
@@ -391,12 +334,8 @@ def main(argv=None) -> dict:
     l10 = lecture10(args.out, T_l10)
     rr = routh_region(args.out, T_routh)
     cc = cascades(args.out, T_casc)
-    md = _table(l10, rr, cc)
-    print(md)
-    _atomic_bytes(os.path.join(args.out, "summary.md"), md.encode())
-    summary = _jsonable({"quick": args.quick, "lecture10": l10, "routh": rr, "cascades": cc})
-    _atomic_bytes(os.path.join(args.out, "summary.json"), (json.dumps(summary, indent=1) + "\n").encode())
-    return summary
+    summary = {"quick": args.quick, "lecture10": l10, "routh": rr, "cascades": cc}
+    return write_summary(args.out, _table(l10, rr, cc), summary)
 
 
 if __name__ == "__main__":

@@ -31,15 +31,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import io
-import json
 import math
 import os
-import sys
-import tempfile
-import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repo root
+from _common import write_summary, save_fig, to_float, timed, sines  # puts the repo root on sys.path
 
 import jax  # noqa: E402
 
@@ -51,7 +46,6 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from jax.tree_util import Partial  # noqa: E402
 
 from robjax import control, design, dynamics, plants, trajectory  # noqa: E402
 from robjax.control.adaptive import AdaptiveGains, adaptive_inverse_dynamics  # noqa: E402
@@ -81,50 +75,13 @@ TS_MOVE, TS_E0, TS_TF = (-0.3, -0.2), (0.05, -0.03), 2.0
 RA_DT = 0.002
 
 
-# ----------------------------------------------------------------------------- io helpers
-
-
-def _atomic_bytes(path: str, data: bytes) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _save_fig(fig, path: str) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    _atomic_bytes(path, buf.getvalue())
-
-
-def _f(x) -> float:
-    return float(np.asarray(x))
+# ----------------------------------------------------------------------------- helpers
 
 
 def _trunc(x, digits=2) -> float:
     """Truncate toward zero to ``digits`` decimals (how the seed prints its coefficients)."""
     s = 10**digits
     return math.trunc(x * s) / s
-
-
-def _sines(t, amp, freq, offset):
-    w = 2 * jnp.pi * freq
-    return (offset + jnp.sum(amp * jnp.sin(w * t), -1), jnp.sum(amp * w * jnp.cos(w * t), -1),
-            jnp.sum(-amp * w**2 * jnp.sin(w * t), -1))
-
-
-def sines(amp, freq):
-    """Sum-of-sines reference per joint (amp, freq of shape (n, k)), a traced pytree."""
-    amp, freq = jnp.asarray(amp, float), jnp.asarray(freq, float)
-    return Partial(_sines, amp=amp, freq=freq, offset=jnp.zeros(amp.shape[0]))
 
 
 # ----------------------------------------------------------------------------- 1. cubic
@@ -158,7 +115,7 @@ def cubic_example(out: str) -> dict:
     axes[2].legend(fontsize=8)
     fig.suptitle(r"Cubic trajectory $θ_0$ = 15°, $θ_f$ = 75°, $ω_0 = ω_f$ = 0, $t_f$ = 3 s (slide 12)", fontsize=11)
     fig.tight_layout()
-    _save_fig(fig, os.path.join(out, "cubic.png"))
+    save_fig(fig, os.path.join(out, "cubic.png"))
     return res
 
 
@@ -167,10 +124,10 @@ def cubic_example(out: str) -> dict:
 
 def pid_windup(out: str, T: float) -> dict:
     plant = plants.single_joint()
-    mgr = _f(plant.m * plant.g * plant.r)
+    mgr = to_float(plant.m * plant.g * plant.r)
     g = design.pid_gains(IE, BE, jnp.asarray(PID_POLES))
-    kp, ki, kd = _f(g.kp), _f(g.ki), _f(g.kd)
-    ki_max = _f(design.pid_ki_max(IE, BE, kp, kd))
+    kp, ki, kd = to_float(g.kp), to_float(g.ki), to_float(g.kd)
+    ki_max = to_float(design.pid_ki_max(IE, BE, kp, kd))
     ref = trajectory.setpoint(jnp.ones(1))
     x0 = (jnp.zeros(1), jnp.zeros(1))
     steps = int(round(T / PID_DT))
@@ -186,7 +143,7 @@ def pid_windup(out: str, T: float) -> dict:
         tr = simulate_jit(plant, law, gg, ref, x0, dt=PID_DT, steps=steps)
         t, q = np.asarray(tr.t), np.asarray(tr.q[:, 0])
         si = step_info(jnp.asarray(t), jnp.asarray(q), yfinal=1.0, y0=0.0)
-        res["cases"][name] = {"overshoot_pct": _f(si["overshoot"]), "settling_time_2pct": _f(si["settling_time"]),
+        res["cases"][name] = {"overshoot_pct": to_float(si["overshoot"]), "settling_time_2pct": to_float(si["settling_time"]),
                               "max_abs_integral": float(np.max(np.abs(np.asarray(tr.log)))),
                               "final_error": float(1.0 - q[-1]),
                               "max_abs_tau": float(np.max(np.abs(np.asarray(tr.tau))))}
@@ -208,7 +165,7 @@ def pid_windup(out: str, T: float) -> dict:
     fig.suptitle(r"PID with saturation on $I_e\ddot q + b_e\dot q + mgr\cos q = τ$ ($I_e$ = 0.5, $b_e$ = 0.1, "
                  "mgr = 0.981 N m), slides 24-26", fontsize=11)
     fig.tight_layout()
-    _save_fig(fig, os.path.join(out, "pid_windup.png"))
+    save_fig(fig, os.path.join(out, "pid_windup.png"))
     # PD steady-state error e_ss = g_i / k_p (slide 22), g_i the gravity torque at rest
     pd = simulate_jit(plant, control.pid(limit=NO_LIMIT), g._replace(ki=jnp.asarray(0.0)), ref, x0, dt=PID_DT,
                       steps=steps)  # PD = PID with K_I = 0
@@ -265,7 +222,7 @@ def joint_space_laws(out: str, T: float) -> dict:
                  rf"$K_p$ = {JS_KP:g}, $K_d$ = {JS_KD:g} (IDC: 1/s², 1/s; PD: N m/rad, N m s/rad), dt = {JS_DT * 1e3:g} ms",
                  fontsize=10)
     fig.tight_layout()
-    _save_fig(fig, os.path.join(out, "joint_space_laws.png"))
+    save_fig(fig, os.path.join(out, "joint_space_laws.png"))
     res["horizon_s"] = T
     return res
 
@@ -318,7 +275,7 @@ def task_space_ct(out: str, T: float) -> dict:
     a1.legend(fontsize=8)
     fig.suptitle("Computed torque in task space on planar(2) (slides 40-41), dt = 1 ms", fontsize=11)
     fig.tight_layout()
-    _save_fig(fig, os.path.join(out, "task_space_ct.png"))
+    save_fig(fig, os.path.join(out, "task_space_ct.png"))
     return res
 
 
@@ -351,7 +308,7 @@ def robust_idc(out: str, T: float) -> dict:
              "delta_a_sign_flips_per_s": float(np.sum(np.diff(np.sign(da), axis=0) != 0) / T),
              "torque_total_variation_per_s": float(np.sum(np.abs(np.diff(tau, axis=0))) / T)}
         if eps > 0:
-            d["ultimate_bound"] = _f(ultimate_bound(g.kp, g.kd, g.Q, g.rho, g.epsilon, 1))
+            d["ultimate_bound"] = to_float(ultimate_bound(g.kp, g.kd, g.Q, g.rho, g.epsilon, 1))
         res["cases"][name] = d
         z = 1 if rho > 0 and eps == 0 else 3  # the chattering run behind the smooth ones
         axes[0].plot(t, en, color=f"C{i}", lw=0.9, label=name, zorder=z)
@@ -372,7 +329,7 @@ def robust_idc(out: str, T: float) -> dict:
     fig.suptitle(r"Robust IDC on the single joint, nominal model 30 % heavier, $K_p$ = 25, $K_d$ = 10, ρ = 10, "
                  f"dt = {RA_DT * 1e3:g} ms (slides 44-50)", fontsize=11)
     fig.tight_layout()
-    _save_fig(fig, os.path.join(out, "robust_idc.png"))
+    save_fig(fig, os.path.join(out, "robust_idc.png"))
     res["horizon_s"] = T
     return res
 
@@ -422,7 +379,7 @@ def adaptive_idc(out: str, T: float) -> dict:
     fig.suptitle(r"Adaptive IDC on the single joint (slides 51-54), $K_p$ = 25, $K_d$ = 10, two-sine reference, "
                  f"dt = {RA_DT * 1e3:g} ms", fontsize=11)
     fig.tight_layout()
-    _save_fig(fig, os.path.join(out, "adaptive_idc.png"))
+    save_fig(fig, os.path.join(out, "adaptive_idc.png"))
     return res
 
 
@@ -492,20 +449,6 @@ def _table(cu, pw, js, ts, ro, ad) -> str:
     return "\n".join(L)
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, complex):
-        return [x.real, x.imag]
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return str(x)
-    return x
-
-
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=OUT, help="output folder (default experiments/out/taghirad)")
@@ -515,31 +458,15 @@ def main(argv=None) -> dict:
     T_pid, T_js, T_ts, T_ro, T_ad = (10.0, 3.0, 3.0, 3.0, 10.0) if args.quick else (15.0, 4.0, 4.0, 6.0, 20.0)
 
     timings = {}
-    t0 = time.perf_counter()
-    cu = cubic_example(args.out)
-    timings["cubic_example"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    pw = pid_windup(args.out, T_pid)
-    timings["pid_windup"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    js = joint_space_laws(args.out, T_js)
-    timings["joint_space_laws"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ts = task_space_ct(args.out, T_ts)
-    timings["task_space_ct"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ro = robust_idc(args.out, T_ro)
-    timings["robust_idc"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ad = adaptive_idc(args.out, T_ad)
-    timings["adaptive_idc"] = time.perf_counter() - t0
-    md = _table(cu, pw, js, ts, ro, ad)
-    print(md)
-    _atomic_bytes(os.path.join(args.out, "summary.md"), md.encode())
-    summary = _jsonable({"quick": args.quick, "timings_s": timings, "cubic": cu, "pid_windup": pw, "joint_space": js, "task_space": ts,
-                         "robust": ro, "adaptive": ad})
-    _atomic_bytes(os.path.join(args.out, "summary.json"), (json.dumps(summary, indent=1) + "\n").encode())
-    return summary
+    cu = timed(timings, cubic_example, args.out)
+    pw = timed(timings, pid_windup, args.out, T_pid)
+    js = timed(timings, joint_space_laws, args.out, T_js)
+    ts = timed(timings, task_space_ct, args.out, T_ts)
+    ro = timed(timings, robust_idc, args.out, T_ro)
+    ad = timed(timings, adaptive_idc, args.out, T_ad)
+    summary = {"quick": args.quick, "timings_s": timings, "cubic": cu, "pid_windup": pw, "joint_space": js, "task_space": ts,
+               "robust": ro, "adaptive": ad}
+    return write_summary(args.out, _table(cu, pw, js, ts, ro, ad), summary)
 
 
 if __name__ == "__main__":

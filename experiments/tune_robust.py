@@ -148,7 +148,7 @@ def sweep(robot, kind, wns, limit, *, small, bisect=5):
 
 
 def run_case(robot, kind, *, small, iters, baselines=False, lrs=(0.03,)):
-    wns = np.array([3, 5, 8, 12]) if small else np.array([2, 3, 4, 6, 8, 10, 12, 16, 20])
+    wns = np.array([3, 5, 8, 12]) if small else np.array([2, 3, 4, 6, 8, 10, 12, 16, 20, 28, 40, 56])
     t0 = time.perf_counter()
     limit = effort_limit(robot, kind, small=small)
     rows, best = sweep(robot, kind, wns, limit, small=small)

@@ -8,7 +8,8 @@ Robust: dt = 5 ms, 300 steps; adaptive: dt = 2 ms, 500 steps (its finite-differe
 plants sampled with M, m x U(0.8, 1.2) and b x U(0.5, 2); goal CVaR_0.9 over samples of
 RMS error + w ∫τ² (w = 1e-4, so ρ → ∞ is not free) and, for the robust law, a torque
 total-variation term (chattering) 1e-4 Σ|Δτ|.  Tuned on 8 training samples, reported on 32
-held-out ones: tuned vs textbook.  Writes experiments/results/tuning_textbook.{md,json}.
+held-out ones: tuned vs textbook.  Writes OUT/tuning_textbook.{md,json} (--out, default
+experiments/out/tune_textbook; the kept results are experiments/results/tuning_textbook.*).
 """
 from __future__ import annotations
 
@@ -16,11 +17,12 @@ import json
 import os
 import time
 
+from _common import sines, write_text  # puts the repo root on sys.path
+
 import jax
 
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
-from jax.tree_util import Partial  # noqa: E402
 
 import tuning  # noqa: E402
 from robjax import plants  # noqa: E402
@@ -28,17 +30,6 @@ from robjax import uncertainty as unc  # noqa: E402
 from robjax.control.adaptive import AdaptiveGains, adaptive_inverse_dynamics  # noqa: E402
 from robjax.control.robust import RobustGains, robust_inverse_dynamics  # noqa: E402
 from tuning import goals, params, risk  # noqa: E402
-
-
-def _sines(t, amp, freq, offset):
-    w = 2 * jnp.pi * freq
-    return (offset + jnp.sum(amp * jnp.sin(w * t), -1), jnp.sum(amp * w * jnp.cos(w * t), -1),
-            jnp.sum(-amp * w**2 * jnp.sin(w * t), -1))
-
-
-def sines(amp, freq):
-    amp, freq = jnp.asarray(amp, float), jnp.asarray(freq, float)
-    return Partial(_sines, amp=amp, freq=freq, offset=jnp.zeros(amp.shape[0]))
 
 
 def on_reference(ref):
@@ -112,9 +103,15 @@ SETTINGS = {"robust": dict(dt=0.005, steps=300),
 
 
 def main(argv=None):
-    import sys
-    kinds = (argv if argv is not None else sys.argv[1:]) or ["robust", "adaptive"]
-    out = os.path.join(os.path.dirname(__file__), "results")
+    import argparse
+    ap = argparse.ArgumentParser(description="Taghirad's robust (rho, eps) and adaptive (Gamma) IDC: textbook vs tuned")
+    ap.add_argument("kinds", nargs="*", choices=["robust", "adaptive"], default=["robust", "adaptive"])
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "out", "tune_textbook"),
+                    help="output folder (default experiments/out/tune_textbook; the kept results are in experiments/results)")
+    args = ap.parse_args(argv)
+    kinds = args.kinds or ["robust", "adaptive"]
+    out = args.out
+    os.makedirs(out, exist_ok=True)
     path = os.path.join(out, "tuning_textbook.json")
     rows = [r for r in (json.load(open(path)) if os.path.exists(path) else [])
             if r["case"].split("_")[-1] not in kinds]
@@ -122,10 +119,8 @@ def main(argv=None):
         row, _ = run(kind, **SETTINGS[kind])
         rows = [r for r in rows if r["case"] != row["case"]] + [row]
         print(json.dumps({k: row[k] for k in ("case", "textbook", "tuned", "heldout_loss")}), flush=True)
-        with open(os.path.join(out, "tuning_textbook.json"), "w") as f:
-            json.dump(rows, f, indent=1)
-        with open(os.path.join(out, "tuning_textbook.md"), "w") as f:
-            f.write(markdown(rows))
+        write_text(os.path.join(out, "tuning_textbook.json"), json.dumps(rows, indent=1))
+        write_text(os.path.join(out, "tuning_textbook.md"), markdown(rows))
 
 
 if __name__ == "__main__":

@@ -485,7 +485,7 @@ def ratios(res: dict) -> list[dict]:
                     f["env_steps_per_s"] / r["env_steps_per_s"], None)
     for r in R:
         if r["robot"] == "planar2" and r["law"] == "PD" and r["dtype"] == "float32" and r["steps"] == 1000 and r["fast_path"]:
-            add(f"GPU 2-link fp32 env-steps/s, B={r['batch']} T=1000", r["env_steps_per_s"],
+            add(f"{'GPU' if res['env']['platform'] != 'cpu' else 'CPU'} 2-link fp32 env-steps/s, B={r['batch']} T=1000", r["env_steps_per_s"],
                 (1e9 if r["batch"] <= 1024 else 1e11) if res["env"]["platform"] != "cpu" else None)
     for g in res["gradients"]:
         out.append(dict(name=f"reverse-mode grad / forward, {g['robot']} B={g['batch']} T={g['steps']}",

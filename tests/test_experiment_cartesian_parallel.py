@@ -1,27 +1,18 @@
 """experiments/cartesian_parallel.py --quick: files exist and the four controllers behave as the
 chapter says, on the analytic model and on the MJX closed chain, which agree."""
-import json
 import os
-import subprocess
-import sys
 
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCRIPT = os.path.join(ROOT, "experiments", "cartesian_parallel.py")
+from _shared import run_experiment_once
+
 FILES = ("cp_tracking.png", "cp_forces.png", "cp_computed_torque_error.png", "summary.md", "summary.json")
 LAWS = ("PD", "PD + gravity", "PD + feedforward", "computed torque")
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("cartesian_parallel")
-    proc = subprocess.run([sys.executable, SCRIPT, "--quick", "--out", str(out)], capture_output=True, text=True,
-                          timeout=600, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-4000:]
-    with open(out / "summary.json") as f:
-        summary = json.load(f)
-    return out, proc.stdout, summary
+def run(tmp_path_factory, worker_id):
+    return run_experiment_once(tmp_path_factory, worker_id, "cartesian_parallel.py", "--quick", timeout=600)
 
 
 def test_files_exist(run):

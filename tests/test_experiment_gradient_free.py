@@ -1,27 +1,19 @@
 """experiments/gradient_vs_gradient_free.py --quick: files, finite numbers, the gradient reaches a
 lower loss than random search at equal rollouts, every method scored on the same objective."""
-import json
 import math
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCRIPT = os.path.join(ROOT, "experiments", "gradient_vs_gradient_free.py")
+from _shared import run_experiment_once
+
 METHODS = ("adam", "lbfgs", "cma-es", "random", "optuna")
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("gvg")
-    proc = subprocess.run([sys.executable, SCRIPT, "--quick", "--out", str(out)], capture_output=True, text=True,
-                          timeout=400, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-4000:]
-    with open(out / "summary.json") as f:
-        return out, proc.stdout, json.load(f)
+def run(tmp_path_factory, worker_id):
+    return run_experiment_once(tmp_path_factory, worker_id, "gradient_vs_gradient_free.py", "--quick", timeout=400)
 
 
 def test_files(run):

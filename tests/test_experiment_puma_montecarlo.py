@@ -1,23 +1,16 @@
 """experiments/puma_montecarlo.py --quick: files, tuned beats analytic on CVaR (computed torque),
 stable fractions in [0, 1], and an interrupted study resumes without recomputing its chunks."""
-import json
 import os
-import subprocess
-import sys
 
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCRIPT = os.path.join(ROOT, "experiments", "puma_montecarlo.py")
+from _shared import run_experiment
+
 FILES = ("histograms.png", "summary.md", "summary.json", "manifest.json")
 
 
 def _run(out, *extra):
-    proc = subprocess.run([sys.executable, SCRIPT, "--quick", "--out", str(out), *extra], capture_output=True,
-                          text=True, timeout=400, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-4000:]
-    with open(out / "summary.json") as f:
-        return proc.stdout, json.load(f)
+    return run_experiment("puma_montecarlo.py", out, "--quick", *extra, timeout=400)
 
 
 @pytest.fixture(scope="module")

@@ -1,15 +1,12 @@
 """experiments/rx60_paper.py --quick: files exist and the summary reproduces the RX-60 paper's
 printed numbers (K1, K2, A, B digits; poles at -8 and -4), not only that it ran."""
-import json
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCRIPT = os.path.join(ROOT, "experiments", "rx60_paper.py")
+from _shared import run_experiment_once
+
 FILES = ("rx60_linear.png", "rx60_computed_torque.png", "rx60_pva.png", "rx60_tuned.png", "summary.md",
          "summary.json")
 PRINTED = 5e-5  # half of the paper's last printed digit
@@ -17,14 +14,8 @@ PAIR = [(0, 1), (1, 0)]  # the paper's asymmetric J12 / J21 (our J is symmetric)
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("rx60_paper")
-    proc = subprocess.run([sys.executable, SCRIPT, "--quick", "--out", str(out)], capture_output=True, text=True,
-                          timeout=600, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-4000:]
-    with open(out / "summary.json") as f:
-        summary = json.load(f)
-    return out, proc.stdout, summary
+def run(tmp_path_factory, worker_id):
+    return run_experiment_once(tmp_path_factory, worker_id, "rx60_paper.py", "--quick", timeout=600)
 
 
 def test_files_exist(run):

@@ -1,36 +1,18 @@
 """experiments/seed_loops.py --quick: files exist and the summary numbers match the seeds."""
-import fcntl
-import json
 import math
 import os
-import subprocess
-import sys
 
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCRIPT = os.path.join(ROOT, "experiments", "seed_loops.py")
+from _shared import run_experiment_once
+
 FILES = ("pd_root_locus.png", "pd_vs_pid_step.png", "pid_routh.png", "cascade_steps.png", "summary.md",
          "summary.json")
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory, worker_id):
-    # under pytest-xdist every worker that gets a test of this module would run the script: run it
-    # once, in the folder all workers share, under a file lock (the pytest-xdist recipe)
-    shared = tmp_path_factory.getbasetemp() if worker_id == "master" else tmp_path_factory.getbasetemp().parent
-    out = shared / "experiment_seed_loops"
-    with open(shared / "experiment_seed_loops.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not (out / "stdout.txt").is_file():
-            out.mkdir(exist_ok=True)
-            proc = subprocess.run([sys.executable, SCRIPT, "--quick", "--out", str(out)], capture_output=True,
-                                  text=True, timeout=300, cwd=ROOT)
-            assert proc.returncode == 0, proc.stderr[-4000:]
-            (out / "stdout.txt").write_text(proc.stdout)
-    with open(out / "summary.json") as f:
-        summary = json.load(f)
-    return out, (out / "stdout.txt").read_text(), summary
+    return run_experiment_once(tmp_path_factory, worker_id, "seed_loops.py", "--quick", timeout=300)
 
 
 def test_files_exist(run):

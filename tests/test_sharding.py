@@ -50,7 +50,7 @@ SCRIPT = textwrap.dedent("""
     import tuning
     from tuning import goals, risk
     prob = tuning.Problem(plant=plants.planar(2), law=control.PD(), gains=gains,
-                          tasks=tuning.Task(ref, x0), dt=2e-3, steps=100, uncertainty=spec,
+                          tasks=tuning.Task(ref, x0), dt=4e-3, steps=40, uncertainty=spec,
                           n_train=10, n_heldout=6, goals=[goals.tracking("ise"), goals.effort(weight=1e-6)],
                           risk=risk.cvar(0.7), name="sharded")
     for k in (1, 4):
