@@ -7,6 +7,8 @@ import pytest
 
 from _shared import run_experiment_once
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
 FILES = ("rx60_linear.png", "rx60_computed_torque.png", "rx60_pva.png", "rx60_tuned.png", "summary.md",
          "summary.json")
 PRINTED = 5e-5  # half of the paper's last printed digit
@@ -115,6 +117,10 @@ def test_tuned_gains(run):
     assert here["kp"] != analytic["kp"]  # the tuner moved
     assert here["effort_N2m2s"] < 1.05 * analytic["effort_N2m2s"]  # held-out, trained at equal effort
     assert here["rms_error_rad"] < 1.02 * analytic["rms_error_rad"]
-    assert stored["kp"] == pytest.approx([315.15, 1654.31, 3001.56], abs=0.01)  # tuning.load of the result
+    import tuning
+    kept = np.asarray(tuning.load(os.path.join(ROOT, "experiments", "results",
+                                               "tuning_robust_part_rx60_rx60_ct_result.json")).gains.kp)
+    kept = np.diag(kept) if kept.ndim == 2 else kept
+    assert stored["kp"] == pytest.approx(kept.tolist(), abs=0.01)  # tuning.load of the kept result
     assert stored["rms_error_rad"] < analytic["rms_error_rad"] < 10 * stored["rms_error_rad"]
     assert stored["effort_N2m2s"] > 10 * analytic["effort_N2m2s"]
