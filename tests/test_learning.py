@@ -102,9 +102,14 @@ def test_zero_output_components_are_the_classical_law_exactly(arm, roll):
         np.testing.assert_array_equal(got.tau, want.tau)
 
 
-def test_constant_schedule_equals_constant_gain_law(arm, roll):
-    """f ≡ c (RBF weights 0, bias c) gives K₀ ⊙ eᶜ at every z: the constant-gain law."""
-    _, model, _, _ = arm
+def test_constant_schedule_equals_constant_gain_law(arm):
+    """f ≡ c (RBF weights 0, bias c) gives K₀ ⊙ eᶜ at every z: the constant-gain law.  Each
+    rollout is its own jitted function (no executable shared with other tests)."""
+    plant, model, ref, x0 = arm
+
+    def roll(law, gains):
+        return jax.jit(lambda g: simulate(plant, law, g, ref, x0, dt=DT, steps=STEPS))(gains)
+
     c = jnp.array([np.log(2.0), 0.3, -0.2, np.log(0.5)])
     for base in (ComputedTorque(model), PDGravity(model)):
         sched = roll(Scheduled(base, variable="q"), ScheduleGains(_pd(), _rbf(bias=c)))
