@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import functools
 import math
-import operator
 import warnings
 from typing import Any, NamedTuple
 
@@ -268,16 +267,9 @@ def check_rollout(plant, law, gains, reference, x0, state_bound):
 
 
 def within_bound(q, qd, bound):
-    """True when q and qd are finite and |q|, |qd| <= bound (elementwise, all joints).  For
-    one state vector the joints are combined one by one (n is static): elementwise work that
-    fuses into the integration kernel instead of a separate reduction."""
-    def ok(x):
-        a = jnp.abs(x)
-        return (a <= bound) & (a < jnp.inf)
-
-    if q.ndim == 1 and qd.ndim == 1 and q.shape[0] + qd.shape[0] <= 64:
-        return functools.reduce(operator.and_, [ok(x[i]) for x in (q, qd) for i in range(x.shape[0])])
-    return jnp.all(ok(q)) & jnp.all(ok(qd))
+    """True when q and qd are finite and |q|, |qd| <= bound (elementwise, all joints)."""
+    ok = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qd))
+    return ok & jnp.all(jnp.abs(q) <= bound) & jnp.all(jnp.abs(qd) <= bound)
 
 
 def guarded_step(bad, old, new, bound):
