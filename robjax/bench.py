@@ -562,26 +562,30 @@ SECTIONS = ("hand", "profile", "unroll", "baselines", "mjx", "extra", "reference
 """The suite's sections, in the order they run (``--sections`` picks some)."""
 
 
-def kernels_per_step(compiled_text: str) -> dict:
-    """Kernels XLA launches per loop iteration: the fusions, custom calls and library calls
-    (cuBLAS, cuSOLVER) of the largest ``while`` body in a compiled module's HLO text."""
+def loop_body_kernels(compiled_text: str) -> list[str]:
+    """The kernel lines (fusions, custom calls such as cuBLAS / cuSOLVER) of the largest
+    ``while`` body in a compiled module's HLO text: what one loop iteration launches."""
     import re
 
-    best = dict(fusions=0, custom_calls=0, total=0)
+    best = []
     for comp in re.split(r"\n(?=\S)", compiled_text):
-        head = comp.split("\n", 1)[0]
-        if "ENTRY" in head:
+        if "ENTRY" in comp.split("\n", 1)[0]:
             continue
-        fus = len(re.findall(r"= [^=]*? fusion\(", comp))
-        cc = len(re.findall(r"custom-call\(", comp))
-        if fus + cc > best["total"]:
-            best = dict(fusions=fus, custom_calls=cc, total=fus + cc)
+        lines = [ln.strip() for ln in comp.split("\n") if re.search(r"= [^=]*? fusion\(|custom-call\(", ln)]
+        if len(lines) > len(best):
+            best = lines
     return best
 
 
-def measure_profile(robot, B, steps, repeats, unroll=1):
-    """Kernels per time step (compiled HLO) and seconds per step at batch ``B`` (PD, fp32):
-    at small batch the step time over the kernel count is the launch cost per kernel."""
+def kernels_per_step(compiled_text: str) -> dict:
+    """Counts of :func:`loop_body_kernels`: fusions, custom calls and their total."""
+    lines = loop_body_kernels(compiled_text)
+    cc = sum("custom-call(" in ln for ln in lines)
+    return dict(fusions=len(lines) - cc, custom_calls=cc, total=len(lines))
+
+
+def profile_case(robot, B, steps, unroll=1):
+    """(jitted PD float32 rollout, q0 batch) of ``robot`` ("hand": the hand-written loop)."""
     import functools
 
     import jax.numpy as jnp
@@ -590,14 +594,19 @@ def measure_profile(robot, B, steps, repeats, unroll=1):
 
     dtype = jnp.float32
     if robot == "hand":
-        f, n = hand_two_link(B, steps, unroll=unroll), 2
-    else:
-        plant = _robot(robot, dtype)
-        n = plant.dof
-        law, gains = _law("PD", plant, n, dtype)
-        _, ref = _setpoint(n, dtype)
-        f = rollout_fn(plant, law, gains, ref, n, dtype, steps, sim=functools.partial(simulate, unroll=unroll))
-    q0 = _q0(B, n, dtype)
+        return hand_two_link(B, steps, unroll=unroll), _q0(B, 2, dtype)
+    plant = _robot(robot, dtype)
+    n = plant.dof
+    law, gains = _law("PD", plant, n, dtype)
+    _, ref = _setpoint(n, dtype)
+    f = rollout_fn(plant, law, gains, ref, n, dtype, steps, sim=functools.partial(simulate, unroll=unroll))
+    return f, _q0(B, n, dtype)
+
+
+def measure_profile(robot, B, steps, repeats, unroll=1):
+    """Kernels per time step (compiled HLO) and seconds per step at batch ``B`` (PD, fp32):
+    at small batch the step time over the kernel count is the launch cost per kernel."""
+    f, q0 = profile_case(robot, B, steps, unroll)
     k = kernels_per_step(f.lower(q0).compile().as_text())
     best, first = _timeit(f, q0, repeats=repeats)
     per_iter = k["total"]  # kernels per loop iteration = per `unroll` steps
