@@ -311,3 +311,23 @@ def test_default_job_tiny_override_writes_documented_outputs(tmp_path):
     assert "CVaR" in open(os.path.join(out, "report.md")).read()
     assert config.load_tune_config(os.path.join(out, "config.toml")) == res["config"]
     assert cli.tune_main(["--iters", "2", "--plant", "planar2", "--out", out]) == 2  # no overwrite
+    # the job kept its executables in the persistent compilation cache (conftest points it at a
+    # temporary directory): a rerun loads them instead of compiling
+    cache = cli.compilation_cache_dir()
+    assert cache and os.path.isdir(cache) and os.listdir(cache)
+
+
+def test_compilation_cache_dir_follows_the_environment(monkeypatch, tmp_path):
+    for var in ("JAX_COMPILATION_CACHE_DIR", "ROBJAX_CACHE_DIR", "ROBJAX_COMPILATION_CACHE", "XDG_CACHE_HOME"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert cli.compilation_cache_dir() == os.path.join(str(tmp_path), ".cache", "robjax", "xla")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cli.compilation_cache_dir() == os.path.join(str(tmp_path / "xdg"), "robjax", "xla")
+    monkeypatch.setenv("ROBJAX_CACHE_DIR", str(tmp_path / "rc"))
+    assert cli.compilation_cache_dir() == os.path.join(str(tmp_path / "rc"), "xla")
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "jc"))
+    assert cli.compilation_cache_dir() == str(tmp_path / "jc")
+    for off in ("0", "off", "false"):
+        monkeypatch.setenv("ROBJAX_COMPILATION_CACHE", off)
+        assert cli.compilation_cache_dir() is None

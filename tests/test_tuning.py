@@ -189,8 +189,23 @@ def test_constraint_met_by_augmented_lagrangian(small):
                          constraints=[goals.Constraint(goals.peak_torque(), 12.0, risk.worst)])
     res = tuning.tune(prob, iters=80, lr=0.05, al_every=10, mu=1.0)
     ver = tuning.evaluate(prob, res.gains, baseline=prob.gains)
-    assert res.constraints["peak_torque"] <= 0.05
+    # the returned gains are the best feasible accepted iterate: its training constraint is met
+    k = res.solver["selected_iteration"]
+    row = next(h for h in res.history if h["iteration"] == k)
+    assert row["accepted"] and res.constraints == row["constraints"]
+    assert res.constraints["peak_torque"] <= 0.0
+    feasible = [h["objective"] for h in res.history if h["accepted"] and h["constraints"]["peak_torque"] <= 0]
+    assert row["objective"] == min(feasible)
+    np.testing.assert_allclose(np.concatenate([np.ravel(g) for g in jax.tree.leaves(res.gains)]),
+                               np.concatenate([np.ravel(g) for g in row["gains"]]), rtol=1e-12)
     assert ver["tuned"]["constraints"]["peak_torque"]["value"] <= 0.1
+    # an unreachable bound: the least violating iterate, and a message saying so
+    bad = prob.replace(constraints=[goals.Constraint(goals.peak_torque(), 1e-3, risk.worst)])
+    res = tuning.tune(bad, iters=6, lr=0.05)
+    k = res.solver["selected_iteration"]
+    least = min((h for h in res.history if h["accepted"]), key=lambda h: h["constraints"]["peak_torque"])
+    assert k == least["iteration"] and res.constraints["peak_torque"] > 0
+    assert any("least violating" in m for m in res.messages)
 
 
 # ----------------------------------------------------------------------------- validation

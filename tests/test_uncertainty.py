@@ -95,7 +95,7 @@ def test_specs_that_leave_the_physical_domain_are_refused():
         U.sample(single_joint(), U.Spec((U.add("b", 0.0, 1.0, "normal"),)), KEY, 2)
     with pytest.raises(ValueError, match="viscous.*negative"):
         U.sample(_plant(), U.Spec((U.add("viscous", -0.5, 0.0),)), KEY, 2)
-    with pytest.raises(ValueError, match="coulomb.*Tc\+ >= 0 >= Tc-"):
+    with pytest.raises(ValueError, match=r"coulomb.*Tc\+ >= 0 >= Tc-"):
         U.sample(_plant(), U.Spec((U.set_uniform("coulomb", 0.1, 0.2),)), KEY, 2)
     # per-column Coulomb ranges are fine
     c = U.sample(_plant(), U.Spec((U.set_uniform("coulomb", [0.0, -0.2], [0.2, 0.0]),)), KEY, 50).coulomb

@@ -15,6 +15,10 @@ robjax.design), verifies both on held-out samples (:func:`tuning.evaluate`) and 
 ``robjax-montecarlo --gains out/result.json`` re-evaluates those gains on a fresh sample
 (:mod:`tuning.montecarlo`).  Keys and the SPEC grammar: :mod:`tuning.config`.
 
+Compilation: the controllers' executables are compiled side by side in threads before the
+first iteration (:func:`precompile`) and kept in XLA's persistent compilation cache
+(:func:`compilation_cache_dir`), so a rerun of the same sizes loads them.
+
 A bad configuration, flag, file or output directory exits with status 2 and one line on
 stderr naming the key; Ctrl-C exits 130 leaving the last checkpoint.  Every result file is
 written atomically (temporary file, then ``os.replace``) and nothing is overwritten
@@ -84,12 +88,44 @@ def _setup_jax(devices):
                                        f" --xla_force_host_platform_device_count={devices}").strip()
     import jax
     jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache(jax)
     local = jax.local_device_count()
     if devices == "all":
         return jax, local
     if devices > local:
         raise ConfigError(f"devices: {devices} requested, {local} available")
     return jax, devices
+
+
+def compilation_cache_dir() -> str | None:
+    """Where the command-line jobs keep XLA's persistent compilation cache: the directory
+    ``JAX_COMPILATION_CACHE_DIR`` names (JAX's own variable), else ``ROBJAX_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/robjax/xla`` (``~/.cache/robjax/xla``); None when
+    ``ROBJAX_COMPILATION_CACHE=0`` turns it off.  The first run of a job compiles; a rerun with
+    the same shapes (another seed, more iterations, ``--resume``) loads the executables."""
+    if os.environ.get("ROBJAX_COMPILATION_CACHE", "1").strip().lower() in ("0", "off", "false", "no"):
+        return None
+    for var in ("JAX_COMPILATION_CACHE_DIR", "ROBJAX_CACHE_DIR"):
+        if os.environ.get(var):
+            return os.path.join(os.environ[var], "xla") if var == "ROBJAX_CACHE_DIR" else os.environ[var]
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "robjax", "xla")
+
+
+def enable_compilation_cache(jax) -> str | None:
+    """Point JAX's persistent compilation cache at :func:`compilation_cache_dir` (every
+    executable that took over 0.5 s to compile is kept); an unwritable directory only warns."""
+    path = compilation_cache_dir()
+    if path is None:
+        return None
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as e:
+        print(f"robjax: compilation cache off ({path}: {e.strerror or e})", file=sys.stderr)
+        return None
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    return path
 
 
 def devices_arg(text: str):
@@ -207,6 +243,26 @@ def build_problem(cfg: dict, controller: str, *, n_train=None, n_heldout=None, u
             name=controller)
     except ValueError as e:
         raise ConfigError(f"controller: {controller}: {' '.join(str(e).split())}") from None
+
+
+def precompile(problems: dict, devices, workers=None) -> float:
+    """Compile every controller's training loss-and-gradient and held-out evaluation at once,
+    in threads (XLA compiles one executable on one core: on 2 cores two compile side by
+    side); :func:`tuning.tune` and :func:`tuning.evaluate` then find them compiled (or loaded
+    from the persistent cache).  Returns the wall time (s)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import tuning
+    from tuning.evaluate import gains_metrics
+
+    t0 = time.perf_counter()
+    jobs = [(tuning.tune, (p,), dict(iters=0, devices=devices)) for p in problems.values()]
+    jobs += [(gains_metrics, (p, p.gains), dict(devices=devices)) for p in problems.values()]
+    workers = workers or max(1, min(len(jobs), os.cpu_count() or 1))
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        for f in [pool.submit(fn, *a, **kw) for fn, a, kw in jobs]:
+            f.result()
+    return time.perf_counter() - t0
 
 
 # ----------------------------------------------------------------------------- summaries
@@ -340,6 +396,7 @@ def _run_tune(cfg: dict) -> int:
 
     import tuning
     from tuning import plots
+    t_compile = precompile(problems, n_devices)
     fig_dir = os.path.join(out, "figures")
     os.makedirs(fig_dir, exist_ok=True)
     summary = {}
@@ -371,7 +428,7 @@ def _run_tune(cfg: dict) -> int:
             solver={k: res.solver[k] for k in ("iterations_run", "rollouts", "wall_s", "compile_s")},
             loss=res.loss)
     wall = time.perf_counter() - t_start
-    result = dict(kind="robjax-tune result", config=cfg, controllers=summary, wall_s=wall,
+    result = dict(kind="robjax-tune result", config=cfg, controllers=summary, wall_s=wall, precompile_s=t_compile,
                   versions=tuning.result.versions(), devices=[str(d) for d in jax.local_devices()[:n_devices]])
     atomic_write_text(os.path.join(out, "report.md"), _report(cfg, summary, wall))
     atomic_write_json(os.path.join(out, "result.json"), result)

@@ -52,11 +52,9 @@ def gains_metrics(problem, gains, plants=None, axes=None, n=None, devices=None):
         out["nominal_poles"] = None
         out["linear_error"] = "skipped for backend='mjx' (evaluate the analytic twin for poles)"
         return out
+    poles_batched, poles_nominal = _poles_fns(problem, gains, axes)
     try:
-        if axes is None:
-            lin = _poles(prob, plants, gains)[None]
-        else:
-            lin = jax.vmap(lambda p: _poles(prob, p, gains), in_axes=(axes,))(plants)
+        lin = poles_nominal(gains, plants)[None] if axes is None else poles_batched(gains, plants)
         margin = -np.max(np.real(np.asarray(lin)), axis=-1)[:n]
         out["linear_stable_fraction"] = float(np.mean(margin > 0))
         out["linear_margin_min"] = float(np.min(margin))
@@ -64,7 +62,7 @@ def gains_metrics(problem, gains, plants=None, axes=None, n=None, devices=None):
         out["linear_stable_fraction"] = None
         out["linear_error"] = repr(e)
     try:
-        p = np.asarray(_poles(prob, prob.plant, gains))
+        p = np.asarray(poles_nominal(gains, prob.plant))
         wn = np.abs(p)
         out["nominal_poles"] = dict(real=p.real.tolist(), imag=p.imag.tolist(),
                                     damping=(-p.real / np.where(wn > 0, wn, 1.0)).tolist(),
@@ -91,6 +89,21 @@ def _values_fn(problem, gains, axes):
         _CACHE[key] = (prob, jax.jit(lambda x, p: batched_values(prob, x, p, axes)), problem)
     prob, fn, _ = _CACHE[key]
     return prob, fn
+
+
+def _poles_fns(problem, gains, axes):
+    """(jit of the linearised poles over the samples, jit of the poles at one plant), gains an
+    argument: the baseline and the tuned gains share the executables (and the persistent
+    compilation cache keeps them across runs)."""
+    key = ("poles", id(problem), jax.tree.structure(gains), tuple(np.shape(g) for g in jax.tree.leaves(gains)),
+           repr(axes))
+    if key not in _CACHE:
+        prob, _ = _values_fn(problem, gains, axes)
+        one = lambda g, p: _poles(prob, p, g)  # noqa: E731
+        batched = jax.jit(lambda g, ps: jax.vmap(lambda p: one(g, p), in_axes=(axes,))(ps)) if axes is not None else None
+        _CACHE[key] = (batched, jax.jit(one), problem)
+    batched, nominal, _ = _CACHE[key]
+    return batched, nominal
 
 
 def _free_all_real(gains):

@@ -112,8 +112,12 @@ class Result:
 
     @property
     def constraints(self) -> dict:
-        """Each constraint's value C_c (<= 0 when met) at the last evaluated iteration."""
-        return dict(self.history[-1]["constraints"]) if self.history else {}
+        """Each constraint's value C_c (<= 0 when met) on the training samples at the returned
+        gains (``solver["selected_iteration"]``; the last evaluated iteration if unknown)."""
+        k = self.solver.get("selected_iteration") if isinstance(self.solver, dict) else None
+        rows = [h for h in self.history if h["iteration"] == k] if k is not None else []
+        row = rows[-1] if rows else (self.history[-1] if self.history else None)
+        return dict(row["constraints"]) if row else {}
 
     @property
     def loss(self):

@@ -9,6 +9,11 @@ times the best so far is *rejected*: x and the optimiser state go back to the la
 accepted point and the learning rate is halved (recorded in the history and messages), so
 the returned gains are always finite.  Hard constraints C_c <= 0 are met by the augmented
 Lagrangian: every ``al_every`` iterations λ_c ← max(0, λ_c + μ C_c) (Hestenes–Powell).
+With hard constraints the returned gains are the accepted iterate of least soft objective
+among those that meet every constraint (C_c <= 0 on the training samples), not the last one:
+the multiplier iteration approaches the boundary from either side, and its last iterate may
+sit just outside it.  When no iterate is feasible the least violating one is returned, with a
+message; ``Result.solver["selected_iteration"]`` says which iterate the gains are.
 
 Checkpoints (``checkpoint_dir``) are written atomically (a temporary file, then
 ``os.replace``) and hold every piece of state, so a resumed run returns bitwise the same
@@ -104,7 +109,7 @@ def _compiled_loss_and_grad(problem, axes, n, n_real=None):
 def _compile_cached(problem, fn, args):
     """AOT-compiled ``fn`` for these argument shapes, kept with the problem's entry."""
     sig = repr(jax.tree.map(lambda a: (jnp.shape(a), jnp.result_type(a)), args))
-    for key, hit in _LG_CACHE.items():
+    for key, hit in list(_LG_CACHE.items()):  # a copy: precompiling threads may add entries
         if hit[0] is problem and hit[1] is fn:
             comp = hit[2] if len(hit) > 2 else {}
             if sig not in comp:
@@ -112,6 +117,36 @@ def _compile_cached(problem, fn, args):
                 _LG_CACHE[key] = (hit[0], hit[1], comp)
             return comp[sig]
     return fn.lower(*args).compile()
+
+
+def _track_feasibility(st, k, x, objective, violation):
+    """Remember the feasible accepted iterate of least objective, and the least violating one."""
+    if violation <= 0.0 and (st.get("feasible") is None or objective < st["feasible"][0]):
+        st["feasible"] = (objective, k, x)
+    if st.get("least_violating") is None or violation < st["least_violating"][0]:
+        st["least_violating"] = (violation, k, x)
+
+
+def _selected(st, x0, resample, nc):
+    """(x of the returned gains, its iteration or None for x0), by the module docstring's rule."""
+    if nc:
+        if st.get("feasible") is not None:
+            return st["feasible"][2], st["feasible"][1]
+        if st.get("least_violating") is not None:
+            v, k, x = st["least_violating"]
+            msg = (f"no accepted iterate met every hard constraint; returning the least violating one "
+                   f"(iteration {k}, max C = {v:.4g})")
+            if msg not in st["messages"]:
+                st["messages"].append(msg)
+            return x, k
+        return x0, None
+    if not resample:
+        best = [h["iteration"] for h in st["history"] if h["accepted"] and h["loss"] == st["best"]]
+        return st["best_x"], (best[-1] if best else None)
+    if st["acc"] is None:
+        return x0, None
+    acc = [h["iteration"] for h in st["history"] if h["accepted"]]
+    return st["acc"][0], (acc[-1] if acc else None)
 
 
 def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip: float | None = 10.0,
@@ -177,7 +212,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
     else:
         st = dict(it=0, x=x0, opt=opt.init(x0), acc=None, lr=float(lr), lam=jnp.zeros(nc), best=np.inf,
                   best_x=x0, stale=0, nbad0=None, history=[], messages=[], rollouts=0, done=False,
-                  wall=0.0)
+                  wall=0.0, feasible=None, least_violating=None)
     t_start = time.perf_counter() - st["wall"]
     compile_s = 0.0  # ahead-of-time compilation, timed apart from the iterations' wall time
     tc = time.perf_counter()
@@ -239,6 +274,9 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                     st["done"] = True
             else:
                 st["acc"] = (x, st["opt"])
+                if nc:
+                    _track_feasibility(st, k, x, float(parts["objective"]),
+                                       max(_floats(parts["constraints"]).values()))
                 improved = loss_f < st["best"] - tol * abs(st["best"]) if np.isfinite(st["best"]) else True
                 if loss_f < st["best"]:
                     st["best"], st["best_x"] = loss_f, x
@@ -274,13 +312,14 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
         bar.close()
     if path is not None:
         save_state(path, st)
-    x_final = st["best_x"] if (not resample and not nc) else (st["acc"][0] if st["acc"] is not None else x0)
+    x_final, selected = _selected(st, x0, resample, nc)
     tuned = _params.to_gains(problem.free, problem.gains, x_final)
     res = Result(
         problem=problem.describe(), gains_initial=problem.gains, gains=tuned, history=st["history"],
         messages=list(st["messages"]), multipliers=np.asarray(st["lam"]).tolist(),
         solver=dict(optimizer=opt_name, iters=iters, iterations_run=st["it"], lr=lr, clip=clip,
                     resample=resample, mu=mu, al_every=al_every, rollouts=st["rollouts"],
+                    selected_iteration=selected,
                     wall_s=st["wall"], compile_s=compile_s,
                     devices=len(_resolve_devices(devices)) if axes is not None else 1),
         versions=versions(), seeds=dict(key_train=problem.key_train, key_heldout=problem.key_heldout))
