@@ -41,6 +41,7 @@ from tuning import goals, risk  # noqa: E402
 
 W_LIMIT = 8.0  # rad/s: the analytic design whose worst training peak torque sets the limit
 UPPER = [1.0]  # the training bound on worst peak/limit, for designs and tuning alike (--upper)
+BACKOFF = [0.01]  # the multiplier iteration aims at UPPER - BACKOFF; feasibility is judged at UPPER (--backoff)
 PAYLOAD = {"rx60": 2.0, "puma560": 2.5}
 
 
@@ -94,7 +95,7 @@ def make_problem(robot, kind, wn, *, small, limit=None):
         sim=dict(torque_limit=L), uncertainty=spec, free=free,
         n_train=4 if small else 8, n_heldout=8 if small else 32, key_train=0, key_heldout=1,
         goals=[goals.tracking("rms", risk=risk.cvar(0.9))],
-        constraints=[goals.Constraint(goals.custom("effort_ratio", ratio), UPPER[0], risk.worst)],
+        constraints=[goals.Constraint(goals.custom("effort_ratio", ratio), UPPER[0], risk.worst, backoff=BACKOFF[0])],
         risk=risk.cvar(0.9), divergence_bound=5.0, name=f"{robot}_{kind}")
 
 
@@ -160,7 +161,8 @@ def run_case(robot, kind, *, small, iters, baselines=False, lrs=(0.03,)):
     res = runs[lr_best]
     res = res.replace(verification=tuning.evaluate(prob, res.gains, baseline=prob.gains))
     v = res.verification
-    out = dict(case=prob.name, iters=iters, upper=UPPER[0], torque_limit=np.asarray(limit).tolist(), w_limit=W_LIMIT,
+    out = dict(case=prob.name, iters=iters, upper=UPPER[0], backoff=BACKOFF[0],
+               selected_iteration=res.solver.get("selected_iteration"), torque_limit=np.asarray(limit).tolist(), w_limit=W_LIMIT,
                sweep=rows, best_design=best, sweep_wall_s=t_sweep, lr=lr_best,
                design_heldout_cvar_rms=v["baseline"]["goals"]["rms"]["cvar90"],
                tuned_heldout_cvar_rms=v["tuned"]["goals"]["rms"]["cvar90"],
@@ -216,7 +218,8 @@ def markdown(results):
              "Wrong model: the law's link masses and inertias x1.3 (CT, PD+gravity); true plants: payload "
              "U(0, m_p) (RX-60 2 kg, Puma 2.5 kg) and link masses/inertias x U(0.8, 1.2); quintic move over "
              "0.8 s, 100 steps of 10 ms; 8 training / 32 held-out samples (keys 0 / 1); Adam, N iterations (the 'rollouts' column is 8 x N), "
-             "augmented Lagrangian (μ = 10, λ update every 10). Hard constraint for *both* the analytic "
+             "augmented Lagrangian (μ = 10, λ update every 10, aiming at u − b with the backoff b in the 'backoff' list below; "
+             "the returned gains are the training-feasible iterate of least objective). Hard constraint for *both* the analytic "
              "designs and the tuned gains: worst-case max_t max_i |τ_cmd,i| / L_i <= u on the training samples (the 'train bound' column: 1, or 0.9 to leave room for unseen held-out samples); the actuators clip at L. "
              "Sizes were chosen for a 2-core machine shared with three other jobs (the brief's modest size); "
              "wall times are on that contended machine.", "",
@@ -236,7 +239,8 @@ def markdown(results):
         lines.append(f"- {r['case']}: L = {[round(x, 2) for x in r['torque_limit']]}, best ω_n = "
                      f"{r['best_design']['wn']:.3g}, train effort ratio {r['best_design']['effort_ratio']:.3f}, "
                      f"held-out design effort ratio {r['design_effort_ratio_worst_heldout']:.3f}; "
-                     f"tuned constraint (train) {r['constraint_train']}; lr {r['lr']}; compile {r['gradient_compile_s']:.1f} s")
+                     f"tuned constraint (train) {r['constraint_train']}; backoff {r.get('backoff', 0.0)}, selected "
+                     f"iteration {r.get('selected_iteration', 'last')}; lr {r['lr']}; compile {r['gradient_compile_s']:.1f} s")
     for r in results:
         if "comparison" in r:
             c = r["comparison"]
@@ -267,11 +271,13 @@ def main(argv=None):
     ap.add_argument("--tag", default=None)
     ap.add_argument("--no-baselines", action="store_true")
     ap.add_argument("--upper", type=float, default=1.0)
+    ap.add_argument("--backoff", type=float, default=0.01)
     ap.add_argument("--merge", default=None, help="comma-separated tags to merge into tuning_robust.{md,json}")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     a = ap.parse_args(argv)
     iters = a.iters or (8 if a.small else 40)
     UPPER[0] = a.upper
+    BACKOFF[0] = a.backoff
     os.makedirs(a.out, exist_ok=True)
     if a.merge:
         results = []

@@ -19,7 +19,9 @@ versions, every figure) and ``bench_<tag>.md`` (the tables and the ratios to the
   batch) with respect to the PD gains over its forward time; forward mode (``jacfwd`` over 2
   gain scales); compile time of the Puma PD rollout + gradient; temporary memory of the
   gradient (XLA's ``memory_analysis``) against the horizon with and without
-  ``checkpoint_every``.
+  ``checkpoint_every``;
+* **job** - end to end: the default ``robjax-tune`` job in a fresh process with an empty
+  persistent compilation cache (what a new user waits) and again with the cache it left.
 
 ``--quick`` runs a few small cases (seconds; used by the tests); the default sizes depend on
 the platform (CPU: batch up to 4096; GPU: up to 2^20).  Timings are wall clock; the JSON
@@ -379,6 +381,39 @@ def measure_compile(robot, B, steps, fast=True):
                 gradient_lower_compile_s=compile_only)
 
 
+JOB_QUICK_ARGS = ("--plant", "planar2", "--iters", "2", "--samples", "2", "--heldout", "2", "--steps", "40")
+"""``--quick``: a tiny version of the default job (planar(2), 2 iterations, 40 steps)."""
+
+
+def measure_default_job(quick: bool = False) -> dict:
+    """Wall time of the default ``robjax-tune`` job (``tuning/configs/default.toml``) in a
+    fresh process, first with an empty persistent compilation cache (cold: what a new user
+    waits) and then with the cache that run left (warm: a rerun with another seed)."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    boot = "import sys; from tuning.cli import tune_main; sys.exit(tune_main(sys.argv[1:]))"
+    out = dict(config="tiny planar2 (--quick)" if quick else "default")
+    with tempfile.TemporaryDirectory() as d:
+        env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "ROBJAX_COMPILATION_CACHE")}
+        env["ROBJAX_CACHE_DIR"] = os.path.join(d, "cache")
+        for label in ("cold", "warm"):
+            job = os.path.join(d, label)
+            t0 = time.perf_counter()
+            p = subprocess.run([sys.executable, "-c", boot, *(JOB_QUICK_ARGS if quick else ()), "--out", job],
+                               env=env, capture_output=True, text=True)
+            elapsed = time.perf_counter() - t0
+            if p.returncode != 0:
+                raise RuntimeError(f"robjax-tune exited {p.returncode}: {p.stderr.strip()[-300:]}")
+            with open(os.path.join(job, "result.json")) as f:
+                r = json.load(f)
+            out[label] = dict(process_s=elapsed, job_s=r["wall_s"], precompile_s=r.get("precompile_s"),
+                              iterations_s={c: v["solver"]["wall_s"] for c, v in r["controllers"].items()})
+    return out
+
+
 def measure_memory(robot, B, horizons, checkpoint_every):
     import jax
 
@@ -498,6 +533,13 @@ def ratios(res: dict) -> list[dict]:
                         value=c["rollout_plus_gradient_first_call_s"], target=5.0 if c["fast_path"] else None,
                         met=bool(c["rollout_plus_gradient_first_call_s"] <= 5.0) if c["fast_path"] else None,
                         note="target is an upper bound"))
+    job = res.get("job")
+    if job:
+        for label in ("cold", "warm"):
+            v = job[label]["process_s"]
+            out.append(dict(name=f"robjax-tune job ({job['config']}), fresh process, {label} compilation cache (s)",
+                            value=v, target=None if "quick" in job["config"] else 60.0,
+                            met=None if "quick" in job["config"] else bool(v <= 60.0), note="target is an upper bound"))
     return out
 
 
@@ -552,13 +594,22 @@ def markdown(res: dict) -> str:
     for p in res.get("profile", []):
         lines.append(f"| {p['robot']} | {p['batch']} | {p['steps']} | {p['unroll']} | {p['kernels_per_step']:.2f} | "
                      f"{p['us_per_step']:.3g} | {p['us_per_kernel']:.3g} | {p['env_steps_per_s']:.3g} |")
+    job = res.get("job")
+    if job:
+        lines += ["", f"## End-to-end: robjax-tune job ({job['config']})", "",
+                  "| compilation cache | process s | job s | of which precompile s | iterations s |",
+                  "| --- | ---: | ---: | ---: | --- |"]
+        for label in ("cold", "warm"):
+            j = job[label]
+            its = ", ".join(f"{c} {t:.1f}" for c, t in j["iterations_s"].items())
+            lines.append(f"| {label} | {j['process_s']:.1f} | {j['job_s']:.1f} | {j['precompile_s'] or 0:.1f} | {its} |")
     if res["errors"]:
         lines += ["", "## Not measured (errors)", ""] + [f"* {k}: {v}" for k, v in res["errors"].items()]
     return "\n".join(lines) + "\n"
 
 
 SECTIONS = ("hand", "profile", "unroll", "baselines", "mjx", "extra", "reference", "gradients", "compile",
-            "memory", "cases")
+            "memory", "cases", "job")
 """The suite's sections, in the order they run (``--sections`` picks some)."""
 
 
@@ -741,6 +792,12 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
             if r:
                 log(f"rollout {robot:12s} {law:3s} {dt} B={B:<8d} {r['env_steps_per_s']:.3g} env-steps/s (first {r['first_call_s']:.2f} s)")
             save(res)
+    if "job" in sections:
+        j = attempt("job", lambda: measure_default_job(quick))
+        if j:
+            res["job"] = j
+            log(f"robjax-tune job ({j['config']}): cold {j['cold']['process_s']:.1f} s, warm {j['warm']['process_s']:.1f} s")
+        save(res)
     res["ratios"] = ratios(res)
     return res
 
@@ -758,6 +815,8 @@ def merge(results: list[dict]) -> dict:
             out[key] += r.get(key, [])
         out["baselines"].update({k: v for k, v in r["baselines"].items() if v is not None})
         out["errors"].update(r["errors"])
+        if r.get("job"):
+            out["job"] = r["job"]
     out["ratios"] = ratios(out)
     return out
 

@@ -49,15 +49,32 @@ def fast_path_enabled() -> bool:
     return _FAST[0]
 
 
+GEOMETRY_FIELDS = ("a", "d", "alpha", "offset", "theta", "gravity_vector", "base", "tool")
+"""The kinematic leaves of a :class:`~robjax.plants.SerialChain` (its shape, not its masses)."""
+
+TRACED_INERTIA_MAX_DOF = 3
+"""Largest chain whose unrolled path also serves traced masses, inertias and friction."""
+
+
 def _chain(plant) -> bool:
     """The unrolled path serves a serial chain whose parameters are concrete (closed over:
-    constants folded, zeros pruned).  A traced plant (a vmapped batch of samples, a jit
-    argument, a parameter gradient) takes the reference path unless ``fast_path("always")``:
-    there the unrolled graph's derivatives compile about 4x slower and run up to 20x slower
-    (Puma, batch 16, 200 steps: gradient 1.7 s vs 74 ms) for a 1.7x faster forward pass."""
+    constants folded, zeros pruned), and a chain of at most :data:`TRACED_INERTIA_MAX_DOF`
+    joints whose geometry is concrete while its masses, inertias or friction are traced (a
+    Monte Carlo batch of payloads and link masses, as ``tuning`` builds it).  Measured on 2
+    CPU cores, batch 16, gradient of a tuning loss w.r.t. the gains: RX-60 (3 joints), 300
+    steps, 119 ms vs 524 ms on the reference path, compile 21 s vs 25 s; Puma 560 (6
+    joints), 100 steps, 159 ms vs 329 ms but compile 96 s vs 50 s - so larger chains with
+    traced parameters, and any chain with traced geometry (a whole plant as a jit argument),
+    take the reference path unless ``fast_path("always")``."""
     if not _FAST[0] or not isinstance(plant, SerialChain):
         return False
-    return _FAST[0] == "always" or all(is_concrete(x) for x in jax.tree.leaves(plant))
+    if _FAST[0] == "always":
+        return True
+    leaves = jax.tree.leaves(plant)
+    if all(is_concrete(x) for x in leaves):
+        return True
+    return plant.dof <= TRACED_INERTIA_MAX_DOF and all(
+        is_concrete(x) for f in GEOMETRY_FIELDS for x in jax.tree.leaves(getattr(plant, f)))
 
 
 def _v(plant, name, x):

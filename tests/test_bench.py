@@ -17,7 +17,10 @@ def test_quick_bench_schema(tmp_path):
     assert res["baselines"]["hand_two_link"]
     assert res["ratios"], "no ratio computed"
     names = " ".join(r["name"] for r in res["ratios"])
-    assert "hand-written" in names and "reverse-mode" in names
+    assert "hand-written" in names and "reverse-mode" in names and "robjax-tune job" in names
+    job = res["job"]  # the tiny default job, cold then warm compilation cache, in fresh processes
+    assert set(job["cold"]["iterations_s"]) == {"computed_torque", "pid"}
+    assert 0 < job["cold"]["job_s"] < job["cold"]["process_s"] and job["warm"]["precompile_s"] > 0
     for r in res["ratios"]:
         assert r["value"] is not None and math.isfinite(r["value"]) and r["value"] > 0, r
     assert "| ratio | value | target | met |" in (tmp_path / "bench_t.md").read_text()

@@ -164,3 +164,62 @@ def test_ldlt_solve(n):
     # the unrolled solve reads the lower triangle only: compare the symmetrised gradient
     np.testing.assert_allclose(np.tril(gM + gM.T - np.diag(np.diag(gM))),
                                np.tril(rM + rM.T - np.diag(np.diag(rM))), atol=1e-10)
+
+
+MIXED = ("planar2", "planar3", "rx60", "scara_modified", "tilted_standard")
+INERTIAL = ("mass", "inertia", "payload_mass", "viscous")  # what tuning's Monte Carlo samples vary
+
+
+@pytest.mark.parametrize("name", MIXED)
+def test_traced_inertia_with_concrete_geometry(name):
+    """A batch of sampled masses, inertias and friction on a constant geometry (tuning's
+    Monte Carlo plants, tuning.objective.fold_nominal): chains of up to
+    dyn.TRACED_INERTIA_MAX_DOF joints take the unrolled path by default; values and
+    gradients (w.r.t. the state and the sampled leaves) equal the reference."""
+    plant = PLANTS[name]
+    q, qd, qdd = _states(plant.dof)
+    leaves = {f: jnp.stack([getattr(plant, f) * s for s in (0.8, 1.3)]) for f in INERTIAL}
+    took = []
+
+    def build(lv):
+        p = dataclasses.replace(plant, **lv)
+        took.append(dyn._chain(p))
+        return p
+
+    def values(lv, q, qd, qdd):  # sample i: plant i at state i
+        return {fn: jax.vmap(lambda l, *a, fn=fn: getattr(dyn, fn)(build(l), *a))(lv, *_args(fn, q, qd, qdd))
+                for fn in FUNCS}
+
+    def grads(lv, q, qd, qdd):
+        def loss(l, a, b, c):
+            p = build(l)
+            return sum(jnp.sum(jnp.sin(getattr(dyn, fn)(p, *_args(fn, a, b, c)))) for fn in GRAD_FUNCS)
+        g, *gx = jax.vmap(jax.grad(loss, argnums=(0, 1, 2, 3)))(lv, q, qd, qdd)
+        g["inertia"] = 0.5 * (g["inertia"] + jnp.swapaxes(g["inertia"], -1, -2))  # only its symmetric part is defined
+        return g, *gx
+
+    fast_v, fast_g = jax.jit(values)(leaves, q, qd, qdd), jax.jit(grads)(leaves, q, qd, qdd)
+    assert took and all(took)
+    with dyn.fast_path(False):
+        ref_v = jax.jit(lambda *a: values(*a))(leaves, q, qd, qdd)
+        ref_g = jax.jit(lambda *a: grads(*a))(leaves, q, qd, qdd)
+    _close(fast_v, ref_v, "values")
+    _close(dict(enumerate(jax.tree.leaves(fast_g))), dict(enumerate(jax.tree.leaves(ref_g))), "gradients")
+
+
+def test_traced_inertia_gate():
+    """Above TRACED_INERTIA_MAX_DOF joints, or with traced geometry, the reference path."""
+    seen = {}
+
+    def probe(name, field):
+        plant = PLANTS[name]
+
+        def f(x):
+            seen[(name, field)] = dyn._chain(dataclasses.replace(plant, **{field: x}))
+            return x
+        jax.jit(f)(getattr(plant, field))
+
+    for name, field in (("rx60", "mass"), ("puma560", "mass"), ("rx60", "a"), ("planar2", "alpha")):
+        probe(name, field)
+    assert seen == {("rx60", "mass"): True, ("puma560", "mass"): False, ("rx60", "a"): False,
+                    ("planar2", "alpha"): False}

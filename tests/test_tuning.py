@@ -135,6 +135,35 @@ def test_gradient_matches_finite_differences(small):
         np.testing.assert_allclose(g[i], (up - dn) / (2 * h), rtol=1e-5)
 
 
+def test_nominal_fields_folded_into_the_rollout_give_the_same_loss_and_gradient():
+    """tuning.objective.fold_nominal: the fields a Spec leaves alone come from the nominal
+    plant (concrete), the sampled ones from the batch; a callable uncertainty drawing the same
+    samples is not folded.  Same loss and gradient to 1e-10, on the unrolled path of the
+    planar(2) chain with traced masses."""
+    from robjax.control import ComputedTorque
+    from robjax.plants import planar
+    from tuning.objective import fold_nominal, make_loss_and_grad
+
+    arm = planar(2)
+    spec = unc.Spec(perturbations=(unc.scale("mass", 0.7, 1.3, also=("inertia",)),
+                                   unc.set_uniform("payload_mass", 0.0, 1.0)))
+    task = tuning.Task(quintic(jnp.zeros(2), jnp.full(2, 0.5), 0.3), (jnp.full(2, 0.02), jnp.zeros(2)))
+    kw = dict(plant=arm, law=ComputedTorque(planar(2, masses=[1.3, 1.3])), tasks=task, dt=0.01, steps=30,
+              n_train=3, n_heldout=2, goals=[goals.tracking("rms"), goals.effort(weight=1e-4)])
+    folded = tuning.Problem(uncertainty=spec, **kw)
+    plain = tuning.Problem(uncertainty=lambda p, k, n: (unc.sample(p, spec, k, n), 0), **kw)
+    plants, axes, n = folded.samples("train")
+    f_plants, f_axes = fold_nominal(folded, plants, axes)
+    assert f_axes.mass == 0 and f_axes.payload_mass == 0 and f_axes.a is None and f_axes.viscous is None
+    assert fold_nominal(plain, plants, axes) == (plants, axes)
+    x = params.init_params(folded.free, folded.gains)
+    lam = jnp.zeros(0)
+    a = jax.jit(make_loss_and_grad(folded, axes, n))(x, plants, lam, 10.0)
+    b = jax.jit(make_loss_and_grad(plain, axes, n))(x, plain.samples("train")[0], lam, 10.0)
+    for u, v in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_allclose(u, v, rtol=1e-10, atol=1e-14)
+
+
 def test_params_transforms_roundtrip_and_grad():
     g = (jnp.diag(jnp.array([4.0, 9.0])), jnp.array([0.3, 0.7]), 2.0)
     free = (params.positive("per_joint"), params.box(0.0, 1.0), params.fixed())
@@ -199,6 +228,9 @@ def test_constraint_met_by_augmented_lagrangian(small):
     np.testing.assert_allclose(np.concatenate([np.ravel(g) for g in jax.tree.leaves(res.gains)]),
                                np.concatenate([np.ravel(g) for g in row["gains"]]), rtol=1e-12)
     assert ver["tuned"]["constraints"]["peak_torque"]["value"] <= 0.1
+    # a backoff b: the multipliers aim at C <= -b, feasibility is still judged at C <= 0
+    with pytest.raises(ValueError, match="backoff"):
+        goals.Constraint(goals.peak_torque(), 12.0, risk.worst, backoff=-0.1)
     # an unreachable bound: the least violating iterate, and a message saying so
     bad = prob.replace(constraints=[goals.Constraint(goals.peak_torque(), 1e-3, risk.worst)])
     res = tuning.tune(bad, iters=6, lr=0.05)

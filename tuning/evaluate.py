@@ -17,7 +17,7 @@ from robjax.design import routh
 from tuning import params as _params
 from tuning import risk as _risk
 from tuning.goals import closed_loop_poles
-from tuning.objective import batched_values, control_period, sanitize
+from tuning.objective import batched_values, control_period, fold_nominal, sanitize
 
 
 def _poles(problem, plant, gains):
@@ -100,7 +100,10 @@ def _poles_fns(problem, gains, axes):
     if key not in _CACHE:
         prob, _ = _values_fn(problem, gains, axes)
         one = lambda g, p: _poles(prob, p, g)  # noqa: E731
-        batched = jax.jit(lambda g, ps: jax.vmap(lambda p: one(g, p), in_axes=(axes,))(ps)) if axes is not None else None
+        def batched(g, ps):
+            ps, in_axes = fold_nominal(prob, ps, axes)  # as the rollouts: kinematics closed over
+            return jax.vmap(lambda p: one(g, p), in_axes=(in_axes,))(ps)
+        batched = jax.jit(batched) if axes is not None else None
         _CACHE[key] = (batched, jax.jit(one), problem)
     batched, nominal, _ = _CACHE[key]
     return batched, nominal

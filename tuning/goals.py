@@ -54,11 +54,25 @@ class Goal:
 
 @dataclasses.dataclass(frozen=True)
 class Constraint:
-    """A hard constraint risk(goal over samples) <= upper, met by the augmented Lagrangian."""
+    """A hard constraint risk(goal over samples) <= upper, met by the augmented Lagrangian.
+
+    ``backoff`` >= 0: the multiplier iteration aims at risk <= upper − backoff (it approaches
+    its bound from outside, so a small margin lands the iterates inside ``upper``); whether
+    an iterate is feasible, and which one :func:`tuning.tune` returns, is judged against
+    ``upper`` itself."""
 
     goal: Goal
     upper: float = 0.0
     risk: Any = None
+    backoff: float = 0.0
+
+    def __post_init__(self):
+        import math
+        if not isinstance(self.goal, Goal):
+            raise ValueError(f"constraints: goal must be a tuning.goals.Goal, got {self.goal!r}")
+        if not (isinstance(self.backoff, (int, float)) and math.isfinite(self.backoff) and self.backoff >= 0):
+            raise ValueError(f"constraints: backoff of {self.goal.name!r} must be a finite number >= 0, "
+                             f"got {self.backoff!r}")
 
     @property
     def name(self):

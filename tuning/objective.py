@@ -14,6 +14,8 @@ safe first).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 
@@ -58,8 +60,38 @@ def sample_values_raw(problem, x, plant, goals=None, task=None):
     return jnp.stack([vals[g.name] for g in goals]), peak
 
 
+def perturbed_fields(problem):
+    """The plant fields the problem's uncertainty perturbs (None: not known, e.g. a callable)."""
+    from robjax.uncertainty import Spec
+
+    if not isinstance(problem.uncertainty, Spec):
+        return None
+    fields = set()
+    for p in problem.uncertainty.perturbations:
+        fields.add(p.field)
+        fields.update(p.also)
+    return fields
+
+
+def fold_nominal(problem, plants, axes):
+    """(plants, axes) with every field the uncertainty leaves alone taken from the nominal
+    plant (concrete: constant-folded at trace time, and the kinematics of a serial chain stay
+    closed over, so :mod:`robjax.dynamics` keeps its unrolled path) and unbatched (axis None);
+    the perturbed fields stay the batch's.  Same values: those fields equal the nominal's in
+    every sample.  Any other batch (a callable uncertainty, MJX) is returned as it is."""
+    fields = perturbed_fields(problem)
+    nominal = problem.plant
+    if fields is None or axes != 0 or problem.backend != "analytic" or not dataclasses.is_dataclass(nominal):
+        return plants, axes
+    leaves = [f.name for f in dataclasses.fields(nominal) if not f.metadata.get("static")]
+    folded = dataclasses.replace(nominal, **{f: getattr(plants, f) for f in leaves if f in fields})
+    in_axes = dataclasses.replace(nominal, **{f: (0 if f in fields else None) for f in leaves})
+    return folded, in_axes
+
+
 def batched_values(problem, x, plants, axes):
     """(J (n, K), peak (n,)) over a batch of plants (``axes`` None: the nominal plant, n=1)."""
+    plants, axes = fold_nominal(problem, plants, axes)
     if axes is None:
         v, p = sample_values_raw(problem, x, plants)
         return v[None], p[None]
@@ -94,7 +126,8 @@ def aggregate(problem, vals, lam, mu):
     for c_i, c in enumerate(problem.constraints):
         v = problem.risk_of(c)(vals[:, G + c_i]) - c.upper
         cons[c.name] = v
-        al = al + (jax.nn.relu(lam[c_i] + mu * v) ** 2 - lam[c_i] ** 2) / (2.0 * mu)
+        target = v + c.backoff  # the multiplier iteration aims inside the bound by the backoff
+        al = al + (jax.nn.relu(lam[c_i] + mu * target) ** 2 - lam[c_i] ** 2) / (2.0 * mu)
     return soft + al, dict(objective=soft, goals=goals, constraints=cons)
 
 
@@ -105,11 +138,12 @@ def make_loss_and_grad(problem, axes, n, n_real=None):
     n_real = n if n_real is None else n_real
 
     def f(x, plants, lam, mu):
-        if axes is None:
+        plants, in_axes = fold_nominal(problem, plants, axes)
+        if in_axes is None:
             per = lambda xs: jax.vmap(lambda xi: sample_values_raw(problem, xi, plants))(xs)  # noqa: E731
         else:
             per = lambda xs: jax.vmap(lambda xi, p: sample_values_raw(problem, xi, p),  # noqa: E731
-                                      in_axes=(0, axes))(xs, plants)
+                                      in_axes=(0, in_axes))(xs, plants)
         xs = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), x)
         (vals, peak), vjp = jax.vjp(per, xs)
         clean, bad = sanitize(problem, vals, peak)

@@ -3,12 +3,17 @@
 Everything the loss needs, validated once at construction (``ValueError`` naming the
 argument).  The loss of gains g over the training samples P_i (i = 1..n_train) is
 
-    L(g) = Σ_k w_k R_k({J_k(g; P_i)}_i) + Σ_c (1/2μ) (max(0, λ_c + μ C_c(g))² − λ_c²),
+    L(g) = Σ_k w_k R_k({J_k(g; P_i)}_i) + Σ_c (1/2μ) (max(0, λ_c + μ (C_c(g) + b_c))² − λ_c²),
     C_c(g) = R_c({J_c(g; P_i)}_i) − upper_c,
 
 J_k a goal (:mod:`tuning.goals`, averaged over the tasks), R a risk aggregate
 (:mod:`tuning.risk`), and the last term the Powell–Hestenes–Rockafellar augmented
-Lagrangian of the hard constraints C_c <= 0.
+Lagrangian of the hard constraints C_c <= 0 (b_c >= 0 the constraint's ``backoff``).
+
+The Monte Carlo plants P_i of a :class:`robjax.uncertainty.Spec` differ only in the fields
+it perturbs; the rollouts take every other field from the nominal plant as a constant
+(:func:`tuning.objective.fold_nominal`), so a serial chain's kinematics are folded at
+trace time.
 """
 from __future__ import annotations
 

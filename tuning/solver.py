@@ -8,7 +8,8 @@ training samples diverge than at the start, or whose loss grows beyond ``max_inc
 times the best so far is *rejected*: x and the optimiser state go back to the last
 accepted point and the learning rate is halved (recorded in the history and messages), so
 the returned gains are always finite.  Hard constraints C_c <= 0 are met by the augmented
-Lagrangian: every ``al_every`` iterations λ_c ← max(0, λ_c + μ C_c) (Hestenes–Powell).
+Lagrangian: every ``al_every`` iterations λ_c ← max(0, λ_c + μ (C_c + b_c)) (Hestenes–Powell;
+b_c the constraint's ``backoff``, a margin inside the bound).
 With hard constraints the returned gains are the accepted iterate of least soft objective
 among those that meet every constraint (C_c <= 0 on the training samples), not the last one:
 the multiplier iteration approaches the boundary from either side, and its last iterate may
@@ -178,6 +179,8 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
         jax.config.update("jax_enable_x64", True)
     if not isinstance(iters, int) or iters < 0:
         raise ValueError(f"iters must be a non-negative integer, got {iters!r}")
+    if not mu > 0:
+        raise ValueError(f"mu must be positive, got {mu!r}")
     if not lr > 0:
         raise ValueError(f"lr must be positive, got {lr!r}")
     if optimizer == "lbfgs" and resample:
@@ -286,7 +289,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                                           f"improvement {tol:g})")
                     st["done"] = True
                 if nc and (k + 1) % al_every == 0:
-                    c = jnp.asarray([parts["constraints"][cn.name] for cn in problem.constraints])
+                    c = jnp.asarray([parts["constraints"][cn.name] + cn.backoff for cn in problem.constraints])
                     st["lam"] = jax.nn.relu(st["lam"] + mu * c)
                     st["best"] = np.inf  # the loss changed with λ
                 if not st["done"]:

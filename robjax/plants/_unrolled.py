@@ -342,13 +342,14 @@ def _fd_primal(chain, q, qd, tau):
     return pack(_ldlt.ldlt_solve_factored(L, Dinv, b), dtype, by_column=False), (L, Dinv, dtype)
 
 
-def _fd_tangent(chain, q, qd, tau, dchain, dq, dqd, dtau, qdd, factors):
+def _fd_tangent(chain, q, qd, tau, d_params, dq, dqd, dtau, qdd, factors):
     """Implicit differentiation of ID(q, qd, qdd) = tau (Carpentier & Mansard, "Analytical
     derivatives of rigid body dynamics algorithms", RSS 2018):
         d qdd = M^-1 (d tau - d ID |_{qdd fixed}),
     with the RNEA's tangent (friction included) and the factors of the primal solve, so the
     derivative graph is one RNEA tangent and one triangular solve instead of the tangents of
-    the CRBA and the factorisation."""
+    the CRBA and the factorisation.  ``d_params``: None (the plant is constant) or a pair
+    (rebuild, traced, d_traced) - the plant rebuilt from its traced leaves and their tangents."""
     from robjax import _ldlt
 
     L, Dinv, dtype = factors
@@ -356,20 +357,24 @@ def _fd_tangent(chain, q, qd, tau, dchain, dq, dqd, dtau, qdd, factors):
     def inv_dyn(p, a, b):
         return rigid_inverse_dynamics(p, a, b, qdd) + p.friction(b)
 
-    if dchain is None:
+    if d_params is None:
         d_id = jax.jvp(lambda a, b: inv_dyn(chain, a, b), (q, qd), (dq, dqd))[1]
     else:
-        d_id = jax.jvp(inv_dyn, (chain, q, qd), (dchain, dq, dqd))[1]
+        rebuild, traced, d_traced = d_params
+        d_id = jax.jvp(lambda tr, a, b: inv_dyn(rebuild(tr), a, b), (traced, q, qd), (d_traced, dq, dqd))[1]
     r = dtau - d_id
     return pack(_ldlt.ldlt_solve_factored(L, Dinv, [r[i] for i in range(len(L))]), dtype, by_column=False)
 
 
 def forward_dynamics(chain, q, qd, tau):
     """qdd = M^-1 (tau - n(q, qd)) by CRBA + RNEA + LDL^T, with the implicit-function JVP
-    (:func:`_fd_tangent`); reverse mode transposes it.  A constant plant stays closed over
-    (pruned at trace time); a traced one is an argument of the custom rule."""
-    leaves = jax.tree.leaves(chain)
-    if all(is_concrete(x) for x in leaves):
+    (:func:`_fd_tangent`); reverse mode transposes it.  Concrete leaves stay closed over
+    (constant-folded and pruned at trace time); only traced ones (a batch of sampled masses,
+    a parameter being differentiated) are arguments of the custom rule, and a parameter
+    tangent that is a symbolic zero (tuning gains, not the plant) adds nothing to it."""
+    leaves, treedef = jax.tree.flatten(chain)
+    traced_at = [i for i, x in enumerate(leaves) if not is_concrete(x)]
+    if not traced_at:
         @jax.custom_jvp
         def fd(q, qd, tau):
             return _fd_primal(chain, q, qd, tau)[0]
@@ -382,14 +387,30 @@ def forward_dynamics(chain, q, qd, tau):
 
         return fd(q, qd, tau)
 
+    def rebuild(traced):
+        full = list(leaves)
+        for i, x in zip(traced_at, traced):
+            full[i] = x
+        return treedef.unflatten(full)
+
     @jax.custom_jvp
-    def fd_traced(p, q, qd, tau):
-        return _fd_primal(p, q, qd, tau)[0]
+    def fd_traced(traced, q, qd, tau):
+        return _fd_primal(rebuild(traced), q, qd, tau)[0]
 
-    @fd_traced.defjvp
-    def _(primals, tangents):
-        p, q, qd, tau = primals
+    def jvp(primals, tangents):
+        traced, q, qd, tau = primals
+        d_traced, dq, dqd, dtau = tangents
+        p = rebuild(traced)
         qdd, factors = _fd_primal(p, q, qd, tau)
-        return qdd, _fd_tangent(p, q, qd, tau, *tangents, qdd, factors)
+        dq, dqd, dtau = (_zeros_if_symbolic(t, x) for t, x in ((dq, q), (dqd, qd), (dtau, tau)))
+        if all(type(t) is jax.custom_derivatives.SymbolicZero for t in d_traced):
+            return qdd, _fd_tangent(p, q, qd, tau, None, dq, dqd, dtau, qdd, factors)
+        d_traced = [_zeros_if_symbolic(t, x) for t, x in zip(d_traced, traced)]
+        return qdd, _fd_tangent(p, q, qd, tau, (rebuild, traced, d_traced), dq, dqd, dtau, qdd, factors)
 
-    return fd_traced(chain, q, qd, tau)
+    fd_traced.defjvp(jvp, symbolic_zeros=True)
+    return fd_traced([leaves[i] for i in traced_at], q, qd, tau)
+
+
+def _zeros_if_symbolic(t, x):
+    return jnp.zeros_like(x) if type(t) is jax.custom_derivatives.SymbolicZero else t
