@@ -266,7 +266,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--small", action="store_true")
     ap.add_argument("--iters", type=int, default=None)
-    ap.add_argument("--cases", default="rx60:ct,rx60:pid,rx60:pdg,puma560:ct,puma560:pdg")
+    ap.add_argument("--cases", default="rx60:ct,rx60:pid,rx60:pdg,puma560:ct,puma560:pdg,puma560:pid")
     ap.add_argument("--lrs", default="0.03,0.1")
     ap.add_argument("--tag", default=None)
     ap.add_argument("--no-baselines", action="store_true")
