@@ -105,11 +105,11 @@ def compilation_cache_dir() -> str | None:
     the same shapes (another seed, more iterations, ``--resume``) loads the executables."""
     if os.environ.get("ROBJAX_COMPILATION_CACHE", "1").strip().lower() in ("0", "off", "false", "no"):
         return None
-    for var in ("JAX_COMPILATION_CACHE_DIR", "ROBJAX_CACHE_DIR"):
-        if os.environ.get(var):
-            return os.path.join(os.environ[var], "xla") if var == "ROBJAX_CACHE_DIR" else os.environ[var]
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "robjax", "xla")
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return os.environ["JAX_COMPILATION_CACHE_DIR"]
+    base = os.environ.get("ROBJAX_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "robjax")
+    return os.path.join(base, "xla")
 
 
 def enable_compilation_cache(jax) -> str | None:

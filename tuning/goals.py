@@ -18,6 +18,7 @@ damping ζ = −Re p / |p|), and a smooth instability indicator.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Callable
 
 import jax
@@ -67,7 +68,6 @@ class Constraint:
     backoff: float = 0.0
 
     def __post_init__(self):
-        import math
         if not isinstance(self.goal, Goal):
             raise ValueError(f"constraints: goal must be a tuning.goals.Goal, got {self.goal!r}")
         if not (isinstance(self.backoff, (int, float)) and math.isfinite(self.backoff) and self.backoff >= 0):

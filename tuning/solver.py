@@ -278,8 +278,8 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
             else:
                 st["acc"] = (x, st["opt"])
                 if nc:
-                    _track_feasibility(st, k, x, float(parts["objective"]),
-                                       max(_floats(parts["constraints"]).values()))
+                    row = st["history"][-1]
+                    _track_feasibility(st, k, x, row["objective"], max(row["constraints"].values()))
                 improved = loss_f < st["best"] - tol * abs(st["best"]) if np.isfinite(st["best"]) else True
                 if loss_f < st["best"]:
                     st["best"], st["best_x"] = loss_f, x

@@ -373,19 +373,7 @@ def forward_dynamics(chain, q, qd, tau):
     a parameter being differentiated) are arguments of the custom rule, and a parameter
     tangent that is a symbolic zero (tuning gains, not the plant) adds nothing to it."""
     leaves, treedef = jax.tree.flatten(chain)
-    traced_at = [i for i, x in enumerate(leaves) if not is_concrete(x)]
-    if not traced_at:
-        @jax.custom_jvp
-        def fd(q, qd, tau):
-            return _fd_primal(chain, q, qd, tau)[0]
-
-        @fd.defjvp
-        def _(primals, tangents):
-            q, qd, tau = primals
-            qdd, factors = _fd_primal(chain, q, qd, tau)
-            return qdd, _fd_tangent(chain, q, qd, tau, None, *tangents, qdd, factors)
-
-        return fd(q, qd, tau)
+    traced_at = [i for i, x in enumerate(leaves) if not is_concrete(x)]  # none for a constant plant
 
     def rebuild(traced):
         full = list(leaves)
