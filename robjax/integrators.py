@@ -49,13 +49,31 @@ def euler(f, t, x, h):
     return _axpy(x, f(t, x), h)
 
 
+_RK4_NODES = (0.0, 0.5, 0.5, 1.0)  # c_i: stage i evaluates f at t + c_i h, x + c_i h k_{i-1}
+_RK4_WEIGHTS = (1 / 6, 1 / 3, 1 / 3, 1 / 6)  # b_i
+
+
 def rk4(f, t, x, h):
-    """Classical RK4 step of x' = f(t, x) (x a pytree; module docstring)."""
-    k1 = f(t, x)
-    k2 = f(t + h / 2, _axpy(x, k1, h / 2))
-    k3 = f(t + h / 2, _axpy(x, k2, h / 2))
-    k4 = f(t + h, _axpy(x, k3, h))
-    return jax.tree.map(lambda x, a, b, c, d: x + h / 6 * (a + 2 * b + 2 * c + d), x, k1, k2, k3, k4)
+    """Classical RK4 step of x' = f(t, x) (x a pytree; module docstring), written as a loop
+    over the four stages, k_i = f(t + c_i h, x + c_i h k_{i-1}), x_{k+1} = x + h sum b_i k_i,
+    so ``f`` (a whole forward-dynamics pass) is traced once, not four times: a quarter of
+    the graph to trace, differentiate and (on CPU, where the stage loop stays a loop)
+    compile.  On other backends the stages are unrolled in the compiled code, where fused
+    kernels matter more than compile time."""
+    dtype = jax.numpy.result_type(*jax.tree.leaves(x))
+    nodes = jax.numpy.asarray(_RK4_NODES, dtype)
+    weights = jax.numpy.asarray(_RK4_WEIGHTS, dtype)
+
+    def stage(carry, cb):
+        k_prev, acc = carry
+        c, b = cb
+        k = f(t + c * h, _axpy(x, k_prev, c * h))
+        return (k, _axpy(acc, k, b * h)), None
+
+    k0 = jax.tree.map(jax.numpy.zeros_like, x)
+    unroll = 1 if jax.default_backend() == "cpu" else len(_RK4_NODES)
+    (_, out), _ = jax.lax.scan(stage, (k0, x), (nodes, weights), unroll=unroll)
+    return out
 
 
 def ode_step(f, t, x, h, integrator: str = "rk4"):

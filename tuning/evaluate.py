@@ -9,6 +9,8 @@ characteristic polynomial det(sI − A_cl) (rx60 seed eqs. 8-12 linearisation).
 """
 from __future__ import annotations
 
+import copy
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -24,11 +26,26 @@ def _poles(problem, plant, gains):
     return closed_loop_poles(plant, problem.law, gains, problem.equilibrium, control_period(problem))
 
 
+_METRICS: dict = {}
+
+
 def gains_metrics(problem, gains, plants=None, axes=None, n=None, devices=None):
     """Held-out metrics of one gains pytree (a dict of plain floats and lists); ``plants`` may
-    carry padding after the first ``n`` samples (:meth:`Problem.placed_samples`)."""
-    if plants is None:
+    carry padding after the first ``n`` samples (:meth:`Problem.placed_samples`).  Without
+    ``plants`` (the problem's own held-out set) the result is remembered per problem, gains
+    and devices: a job that precompiles by evaluating the design does not evaluate it twice."""
+    if plants is not None:
+        return _gains_metrics(problem, gains, plants, axes, n)
+    key = (id(problem), jax.tree.structure(gains),
+           tuple((np.shape(g), np.asarray(g).tobytes()) for g in jax.tree.leaves(gains)), repr(devices))
+    hit = _METRICS.get(key)
+    if hit is None or hit[0] is not problem:
         plants, axes, _, n = problem.placed_samples("heldout", devices)
+        hit = _METRICS[key] = (problem, _gains_metrics(problem, gains, plants, axes, n))
+    return copy.deepcopy(hit[1])
+
+
+def _gains_metrics(problem, gains, plants, axes, n):
     prob, fn = _values_fn(problem, gains, axes)
     x = _params.init_params(prob.free, gains)
     vals, peak = fn(x, plants)
@@ -53,6 +70,7 @@ def gains_metrics(problem, gains, plants=None, axes=None, n=None, devices=None):
         out["linear_error"] = "skipped for backend='mjx' (evaluate the analytic twin for poles)"
         return out
     poles_batched, poles_nominal = _poles_fns(problem, gains, axes)
+    nominal_batch = None if axes is None else _nominal_batch(prob.plant, plants)
     try:
         lin = poles_nominal(gains, plants)[None] if axes is None else poles_batched(gains, plants)
         margin = -np.max(np.real(np.asarray(lin)), axis=-1)[:n]
@@ -61,8 +79,9 @@ def gains_metrics(problem, gains, plants=None, axes=None, n=None, devices=None):
     except Exception as e:  # noqa: BLE001 - e.g. a backend without Jacobians
         out["linear_stable_fraction"] = None
         out["linear_error"] = repr(e)
-    try:
-        p = np.asarray(poles_nominal(gains, prob.plant))
+    try:  # the nominal plant through the batched executable when there is one (one compile less)
+        p = np.asarray(poles_nominal(gains, prob.plant) if nominal_batch is None
+                       else poles_batched(gains, nominal_batch)[0])
         wn = np.abs(p)
         out["nominal_poles"] = dict(real=p.real.tolist(), imag=p.imag.tolist(),
                                     damping=(-p.real / np.where(wn > 0, wn, 1.0)).tolist(),
@@ -109,6 +128,17 @@ def _poles_fns(problem, gains, axes):
     return batched, nominal
 
 
+def _nominal_batch(nominal, plants):
+    """``plants`` (a batch along axis 0) with every sample replaced by the ``nominal`` plant:
+    the same shapes, dtypes and placement, so the batched poles executable serves the nominal
+    plant too.  None when the batch is not a batch of the nominal's pytree type."""
+    try:  # .at[].set keeps each leaf's dtype, weak type and sharding (a jit cache hit)
+        return jax.tree.map(lambda b, x: b.at[...].set(jnp.broadcast_to(jnp.asarray(x, b.dtype), b.shape)),
+                            plants, nominal)
+    except (ValueError, TypeError):
+        return None
+
+
 def _free_all_real(gains):
     from tuning.params import Param
     return jax.tree.map(lambda _: Param("real", "full"), gains)
@@ -118,10 +148,9 @@ def evaluate(problem, gains, *, baseline=None, devices=None) -> dict:
     """Held-out report of ``gains`` and (side by side) of ``baseline`` (e.g. the analytic
     design); ``margin`` = baseline − tuned for each goal's CVaR_0.9 and risk aggregate.
     ``devices``: the held-out rollouts split over them (as :func:`tuning.tune`)."""
-    plants, axes, _, n = problem.placed_samples("heldout", devices)
-    out = {"tuned": gains_metrics(problem, gains, plants, axes, n)}
+    out = {"tuned": gains_metrics(problem, gains, devices=devices)}
     if baseline is not None:
-        out["baseline"] = gains_metrics(problem, baseline, plants, axes, n)
+        out["baseline"] = gains_metrics(problem, baseline, devices=devices)
         out["margin"] = {name: dict(cvar90=out["baseline"]["goals"][name]["cvar90"] - d["cvar90"],
                                     risk=out["baseline"]["goals"][name]["risk"] - d["risk"])
                          for name, d in out["tuned"]["goals"].items()}

@@ -183,18 +183,27 @@ class Problem:
                 unc.sample(self.plant, self.uncertainty, jax.random.key(0), 1)
             except ValueError as e:
                 raise ValueError(f"uncertainty: {e}") from None
-        # goals must return scalars (shape-only evaluation, nothing runs)
-        from tuning.objective import sample_values_raw
-        x0 = _params.init_params(self.free, self.gains)
+        self._check_goals_scalar()
+
+    def _check_goals_scalar(self):
+        """Every goal returns a scalar: shape-only evaluation (nothing runs), the rollout
+        traced once and each goal evaluated on its abstract trajectory."""
+        from tuning.objective import control_period, rollout
+        gains = self.gains
         task0 = jax.tree.map(lambda a: a[0], self._stacked)
+        roll = [g for g in self.all_goals if g.kind == "rollout"]
+        traj = jax.eval_shape(lambda: rollout(self, self.plant, gains, task0)) if roll else None
         for g in self.all_goals:
             try:
-                out = jax.eval_shape(lambda x: sample_values_raw(self, x, self.plant, goals=(g,), task=task0), x0)
+                if g.kind == "rollout":
+                    out = jax.eval_shape(lambda tr: jnp.asarray(g.fn(tr, gains)), traj)
+                else:
+                    out = jax.eval_shape(lambda: jnp.asarray(g.fn(self.plant, self.law, gains, self.equilibrium,
+                                                                  control_period(self))))
             except ValueError as e:
                 raise ValueError(f"goals: goal {g.name!r} failed to evaluate: {e}") from None
-            if out[0].shape != (1,):
-                raise ValueError(f"goals: goal {g.name!r} must return a scalar per sample, "
-                                 f"got shape {out[0].shape[1:] or out[0].shape}")
+            if out.shape != ():
+                raise ValueError(f"goals: goal {g.name!r} must return a scalar per sample, got shape {out.shape}")
 
     # ------------------------------------------------------------------ views
     @property
