@@ -83,18 +83,25 @@ def config(quick: bool, platform_name: str) -> dict:
 
 
 # ----------------------------------------------------------------------------- helpers
+MIN_TIMED_S = 0.2
+"""A call shorter than this is repeated until the repeats add up to it (at most 200 calls):
+the best of 3 sub-millisecond calls is mostly scheduler noise on a shared 2-core machine."""
+
+
 def _timeit(fn, *args, repeats=3):
-    """(best seconds of a call after the first, seconds of the first call)."""
+    """(best seconds of a call after the first, seconds of the first call): the best of at
+    least ``repeats`` calls, more while their total is under :data:`MIN_TIMED_S`."""
     import jax
 
     t0 = time.perf_counter()
     jax.block_until_ready(fn(*args))
     first = time.perf_counter() - t0
-    best = math.inf
-    for _ in range(repeats):
+    best, total, calls = math.inf, 0.0, 0
+    while calls < repeats or (total < MIN_TIMED_S and calls < 200):
         t0 = time.perf_counter()
         jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t0)
+        dt = time.perf_counter() - t0
+        best, total, calls = min(best, dt), total + dt, calls + 1
     return best, first
 
 
@@ -181,10 +188,45 @@ def hand_two_link(B, steps, dtype_name="float32", unroll=1):
     import jax
     import jax.numpy as jnp
 
-    P = PLANAR2
     dtype = jnp.dtype(dtype_name)
     qr, _ = _setpoint(2, dtype)
-    kp, kd = 100.0, 20.0
+    step = _hand_step(qr, 100.0, 20.0)
+
+    @jax.jit
+    def run(q0):
+        return jax.lax.scan(step, (q0, jnp.zeros_like(q0)), None, length=steps, unroll=unroll)[0][0]
+
+    return run
+
+
+def hand_two_link_loss(B, steps, dtype_name="float32"):
+    """(loss(gains scale (2,)), scale0) of the hand-written loop, as :func:`_tuning` builds it
+    for robjax (mean ISE over the batch, kp = s0 * 100, kd = s1 * 20): the gradient baseline."""
+    import jax
+    import jax.numpy as jnp
+
+    dtype = jnp.dtype(dtype_name)
+    qr, _ = _setpoint(2, dtype)
+    q0s = _q0(B, 2, dtype)
+
+    def loss(scale):
+        step = _hand_step(qr, 100.0 * scale[0], 20.0 * scale[1])
+
+        def with_cost(c, _):
+            x, J = c
+            x, _ = step(x, None)
+            return (x, J + jnp.sum((qr - x[0]) ** 2, -1) * DT), None
+
+        (_, J), _ = jax.lax.scan(with_cost, ((q0s, jnp.zeros_like(q0s)), jnp.zeros(B, dtype)), None, length=steps)
+        return jnp.mean(J)
+
+    return loss, jnp.ones(2, dtype)
+
+
+def _hand_step(qr, kp, kd):
+    import jax.numpy as jnp
+
+    P = PLANAR2
 
     def step(x, _):
         q, qd = x
@@ -205,11 +247,7 @@ def hand_two_link(B, steps, dtype_name="float32", unroll=1):
         qd = qd + DT * qdd
         return (q + DT * qd, qd), None
 
-    @jax.jit
-    def run(q0):
-        return jax.lax.scan(step, (q0, jnp.zeros_like(q0)), None, length=steps, unroll=unroll)[0][0]
-
-    return run
+    return step
 
 
 def numpy_two_link(samples, steps):
@@ -350,9 +388,11 @@ def _tuning(robot, B, steps, checkpoint_every=None, dtype_name="float32"):
 
 
 def measure_gradients(robot, B, steps, repeats):
+    """Forward rollout loss, its reverse-mode gradient and its forward-mode Jacobian (2 gains);
+    ``robot="hand"``: the hand-written 2-link loop (:func:`hand_two_link_loss`)."""
     import jax
 
-    loss, s0 = _tuning(robot, B, steps)
+    loss, s0 = hand_two_link_loss(B, steps) if robot == "hand" else _tuning(robot, B, steps)
     fwd, fwd_first = _timeit(jax.jit(loss), s0, repeats=repeats)
     rev, rev_first = _timeit(jax.jit(jax.value_and_grad(loss)), s0, repeats=repeats)
     fm, fm_first = _timeit(jax.jit(jax.jacfwd(loss)), s0, repeats=repeats)
@@ -360,6 +400,32 @@ def measure_gradients(robot, B, steps, repeats):
                 reverse_over_forward=rev / fwd, forward_mode_over_forward=fm / fwd,
                 forward_first_call_s=fwd_first, reverse_first_call_s=rev_first,
                 forward_mode_first_call_s=fm_first)
+
+
+def measure_tuning_gradient(controller: str, repeats: int) -> dict:
+    """Reverse-mode cost at the tuning batch size: the default ``robjax-tune`` problem
+    (``tuning/configs/default.toml``: RX-60, 16 training samples, 300 RK4 steps) - its loss
+    and per-sample gradient (:func:`tuning.objective.make_loss_and_grad`, what
+    :func:`tuning.tune` calls every iteration) against its loss alone
+    (:func:`tuning.objective.make_loss`), one device."""
+    import jax
+    import jax.numpy as jnp
+
+    from tuning import cli
+    from tuning import params as _params
+    from tuning.config import load_tune_config
+    from tuning.objective import make_loss, make_loss_and_grad
+
+    cfg = load_tune_config(None, {})
+    prob = cli.build_problem(cfg, controller)
+    plants, axes, n, n_real = prob.placed_samples("train", 1)
+    x = _params.init_params(prob.free, prob.gains)
+    lam = jnp.zeros(len(prob.constraints))
+    fwd, fwd_first = _timeit(jax.jit(make_loss(prob, axes, n_real)), x, plants, lam, 1.0, repeats=repeats)
+    rev, rev_first = _timeit(jax.jit(make_loss_and_grad(prob, axes, n, n_real)), x, plants, lam, 1.0, repeats=repeats)
+    return dict(robot=f"{cfg['plant']} {controller} (robjax-tune default)", batch=n, steps=prob.steps,
+                n_params=int(sum(np.size(v) for v in jax.tree.leaves(x))), forward_s=fwd, reverse_s=rev,
+                reverse_over_forward=rev / fwd, forward_first_call_s=fwd_first, reverse_first_call_s=rev_first)
 
 
 def measure_compile(robot, B, steps, fast=True):
@@ -523,11 +589,15 @@ def ratios(res: dict) -> list[dict]:
             add(f"{'GPU' if res['env']['platform'] != 'cpu' else 'CPU'} 2-link fp32 env-steps/s, B={r['batch']} T=1000", r["env_steps_per_s"],
                 (1e9 if r["batch"] <= 1024 else 1e11) if res["env"]["platform"] != "cpu" else None)
     for g in res["gradients"]:
-        out.append(dict(name=f"reverse-mode grad / forward, {g['robot']} B={g['batch']} T={g['steps']}",
-                        value=g["reverse_over_forward"], target=3.0, met=bool(g["reverse_over_forward"] <= 3.0),
-                        note="target is an upper bound"))
-        out.append(dict(name=f"forward-mode (2 gains) / forward, {g['robot']} B={g['batch']}",
-                        value=g["forward_mode_over_forward"], target=None, met=None, note=""))
+        hand = g["robot"] == "hand"
+        out.append(dict(name=f"reverse-mode grad / forward, {'hand-written 2-link loop' if hand else g['robot']} "
+                             f"B={g['batch']} T={g['steps']}",
+                        value=g["reverse_over_forward"], target=None if hand else 3.0,
+                        met=None if hand else bool(g["reverse_over_forward"] <= 3.0),
+                        note="the baseline's own ratio" if hand else "target is an upper bound"))
+        if "forward_mode_over_forward" in g:
+            out.append(dict(name=f"forward-mode (2 gains) / forward, {g['robot']} B={g['batch']}",
+                            value=g["forward_mode_over_forward"], target=None, met=None, note=""))
     for c in res["compile"]:
         out.append(dict(name=f"{c['robot']} PD rollout + gradient first call (s), fast={c['fast_path']}, T={c['steps']}",
                         value=c["rollout_plus_gradient_first_call_s"], target=5.0 if c["fast_path"] else None,
@@ -577,8 +647,10 @@ def markdown(res: dict) -> str:
     lines += ["", "## Gradients", "", "| robot | batch | steps | forward s | reverse s | rev/fwd | fwd-mode s | fwd-mode/fwd |",
               "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for g in res["gradients"]:
+        fm = (f"{g['forward_mode_s']:.3g} | {g['forward_mode_over_forward']:.2f}" if "forward_mode_s" in g
+              else f"n/a ({g['n_params']} gains) | n/a")
         lines.append(f"| {g['robot']} | {g['batch']} | {g['steps']} | {g['forward_s']:.3g} | {g['reverse_s']:.3g} | "
-                     f"{g['reverse_over_forward']:.2f} | {g['forward_mode_s']:.3g} | {g['forward_mode_over_forward']:.2f} |")
+                     f"{g['reverse_over_forward']:.2f} | {fm} |")
     lines += ["", "## Compile (first call of rollout + gradient)", "", "| robot | path | first call s | lower+compile s |",
               "| --- | --- | ---: | ---: |"]
     for c in res["compile"]:
@@ -766,11 +838,16 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
                 rollout(f"rollout {robot} {law} {dt} {B}", robot, law, dt, B, cfg["steps"], cfg["repeats"])
         save(res)
     if "gradients" in sections:
-        for robot in sorted({"planar2", cfg["heavy_robot"]}):
+        for robot in ["hand"] + sorted({"planar2", cfg["heavy_robot"]}):
             g = attempt(f"gradients {robot}", lambda: measure_gradients(robot, cfg["grad_batch"], cfg["grad_steps"], cfg["repeats"]))
             if g:
                 res["gradients"].append(g)
                 log(f"gradients {robot}: rev/fwd {g['reverse_over_forward']:.2f}, fwd-mode/fwd {g['forward_mode_over_forward']:.2f}")
+        for controller in () if quick else ("computed_torque", "pid"):
+            g = attempt(f"tuning gradient {controller}", lambda: measure_tuning_gradient(controller, cfg["repeats"]))
+            if g:
+                res["gradients"].append(g)
+                log(f"tuning gradient {g['robot']}: rev/fwd {g['reverse_over_forward']:.2f}")
         save(res)
     if "compile" in sections:
         for fast in (True, False) if cfg["compile_plain"] else (True,):

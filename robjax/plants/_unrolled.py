@@ -391,10 +391,19 @@ def forward_dynamics(chain, q, qd, tau):
         p = rebuild(traced)
         qdd, factors = _fd_primal(p, q, qd, tau)
         dq, dqd, dtau = (_zeros_if_symbolic(t, x) for t, x in ((dq, q), (dqd, qd), (dtau, tau)))
+        L, Dinv, dtype = factors
         if all(type(t) is jax.custom_derivatives.SymbolicZero for t in d_traced):
-            return qdd, _fd_tangent(p, q, qd, tau, None, dq, dqd, dtau, qdd, factors)
+            @jax.checkpoint
+            def tangent(q, qd, qdd, L, Dinv, dq, dqd, dtau):
+                return _fd_tangent(p, q, qd, None, None, dq, dqd, dtau, qdd, (L, Dinv, dtype))
+            return qdd, tangent(q, qd, qdd, L, Dinv, dq, dqd, dtau)
         d_traced = [_zeros_if_symbolic(t, x) for t, x in zip(d_traced, traced)]
-        return qdd, _fd_tangent(p, q, qd, tau, (rebuild, traced, d_traced), dq, dqd, dtau, qdd, factors)
+
+        @jax.checkpoint
+        def tangent_p(traced, q, qd, qdd, L, Dinv, d_traced, dq, dqd, dtau):
+            return _fd_tangent(rebuild(traced), q, qd, None, (rebuild, traced, d_traced), dq, dqd, dtau, qdd,
+                               (L, Dinv, dtype))
+        return qdd, tangent_p(traced, q, qd, qdd, L, Dinv, d_traced, dq, dqd, dtau)
 
     fd_traced.defjvp(jvp, symbolic_zeros=True)
     return fd_traced([leaves[i] for i in traced_at], q, qd, tau)
