@@ -52,7 +52,7 @@ def fast_path_enabled() -> bool:
 GEOMETRY_FIELDS = ("a", "d", "alpha", "offset", "theta", "gravity_vector", "base", "tool")
 """The kinematic leaves of a :class:`~robjax.plants.SerialChain` (its shape, not its masses)."""
 
-TRACED_INERTIA_MAX_DOF = 3
+TRACED_INERTIA_MAX_DOF = _ldlt.MAX_UNROLLED
 """Largest chain whose unrolled path also serves traced masses, inertias and friction."""
 
 
@@ -61,11 +61,10 @@ def _chain(plant) -> bool:
     constants folded, zeros pruned), and a chain of at most :data:`TRACED_INERTIA_MAX_DOF`
     joints whose geometry is concrete while its masses, inertias or friction are traced (a
     Monte Carlo batch of payloads and link masses, as ``tuning`` builds it).  Measured on 2
-    CPU cores, batch 16, gradient of a tuning loss w.r.t. the gains: RX-60 (3 joints), 300
-    steps, 119 ms vs 524 ms on the reference path, compile 21 s vs 25 s; Puma 560 (6
-    joints), 100 steps, 159 ms vs 329 ms but compile 96 s vs 50 s - so larger chains with
-    traced parameters, and any chain with traced geometry (a whole plant as a jit argument),
-    take the reference path unless ``fast_path("always")``."""
+    CPU cores, batch 16, the tuner's loss and gradient w.r.t. the gains (computed torque,
+    RK4): Puma 560 (6 joints), 100 steps, 17 ms vs 168 ms on the reference path, compile
+    8.9 s vs 12.8 s.  A chain with traced geometry (a whole plant as a jit argument) takes
+    the reference path unless ``fast_path("always")``."""
     if not _FAST[0] or not isinstance(plant, SerialChain):
         return False
     if _FAST[0] == "always":

@@ -166,7 +166,7 @@ def test_ldlt_solve(n):
                                np.tril(rM + rM.T - np.diag(np.diag(rM))), atol=1e-10)
 
 
-MIXED = ("planar2", "planar3", "rx60", "scara_modified", "tilted_standard")
+MIXED = ("planar2", "planar3", "rx60", "puma560", "scara_modified", "tilted_standard")
 INERTIAL = ("mass", "inertia", "payload_mass", "viscous")  # what tuning's Monte Carlo samples vary
 
 
@@ -219,7 +219,12 @@ def test_traced_inertia_gate():
             return x
         jax.jit(f)(getattr(plant, field))
 
-    for name, field in (("rx60", "mass"), ("puma560", "mass"), ("rx60", "a"), ("planar2", "alpha")):
-        probe(name, field)
-    assert seen == {("rx60", "mass"): True, ("puma560", "mass"): False, ("rx60", "a"): False,
-                    ("planar2", "alpha"): False}
+    PLANTS["planar8"] = plants.planar(dyn.TRACED_INERTIA_MAX_DOF + 1)
+    try:
+        for name, field in (("rx60", "mass"), ("puma560", "mass"), ("planar8", "mass"), ("rx60", "a"),
+                            ("planar2", "alpha")):
+            probe(name, field)
+    finally:
+        del PLANTS["planar8"]
+    assert seen == {("rx60", "mass"): True, ("puma560", "mass"): True, ("planar8", "mass"): False,
+                    ("rx60", "a"): False, ("planar2", "alpha"): False}
