@@ -192,7 +192,10 @@ class Problem:
         gains = self.gains
         task0 = jax.tree.map(lambda a: a[0], self._stacked)
         roll = [g for g in self.all_goals if g.kind == "rollout"]
-        traj = jax.eval_shape(lambda: rollout(self, self.plant, gains, task0)) if roll else None
+        try:
+            traj = jax.eval_shape(lambda: rollout(self, self.plant, gains, task0)) if roll else None
+        except ValueError as e:
+            raise ValueError(f"goals: the rollout the goals evaluate failed: {e}") from None
         for g in self.all_goals:
             try:
                 if g.kind == "rollout":
