@@ -5,8 +5,9 @@ versions, every figure) and ``bench_<tag>.md`` (the tables and the ratios to the
 
 * **rollouts** - batched closed-loop rollouts, ``jit(vmap(simulate))`` over initial states,
   semi-implicit Euler, dt = 1 ms: env-steps/s = batch x steps / wall time of a call after the
-  first (best of ``repeats``), for single joint, 2-link, RX-60 and Puma 560 under PD, PID
-  and computed torque (exact model), float32 and float64, against the batch size; the first
+  first (best of ``repeats``, more while they add up to under :data:`MIN_TIMED_S`), for
+  single joint, 2-link, RX-60 and Puma 560 under PD, PID and computed torque (exact model),
+  float32 and float64, against the batch size; the first
   call's time (trace + compile + one run) is recorded beside it; the plain reference
   dynamics (``dynamics.fast_path(False)``) is run on a few cases for before/after;
 * **baselines**, same closed loop: a hand-written JAX 2-link loop (closed-form M, C, g,
@@ -16,8 +17,10 @@ versions, every figure) and ``bench_<tag>.md`` (the tables and the ratios to the
   ceiling of the engine);
 * **mjx** - ``robjax.mjx.simulate_mjx`` on the shipped MJCF of the same robot, same law;
 * **gradients** - reverse-mode ``value_and_grad`` of a batched tuning loss (mean ISE over the
-  batch) with respect to the PD gains over its forward time; forward mode (``jacfwd`` over 2
-  gain scales); compile time of the Puma PD rollout + gradient; temporary memory of the
+  batch) with respect to the PD gains over its forward time, and the same for the
+  hand-written 2-link loop (its own ratio, the baseline); forward mode (``jacfwd`` over 2
+  gain scales); the tuner's own loss-and-gradient over its loss at the default job's batch;
+  compile time of the Puma PD rollout + gradient; temporary memory of the
   gradient (XLA's ``memory_analysis``) against the horizon with and without
   ``checkpoint_every``;
 * **job** - end to end: the default ``robjax-tune`` job in a fresh process with an empty
@@ -619,7 +622,8 @@ def markdown(res: dict) -> str:
              f"device: {e['device']} ({e['platform']}, {e['device_count']} device(s), {e['cpu_count']} CPU cores); "
              f"jax {e['jax']}, mujoco {e.get('mujoco')}, mujoco-mjx {e.get('mujoco-mjx')}, python {e['python']}",
              f"semi-implicit Euler, dt = 1 ms, set-point tracking from q0 ~ 0.1 N(0, 1); times: best of "
-             f"{res['config']['repeats']} after the first call; env-steps/s = batch x steps / time.", "",
+             f"{res['config']['repeats']} calls after the first (more while they add up to under "
+             f"{MIN_TIMED_S} s); env-steps/s = batch x steps / time.", "",
              "## Ratios against the issue's targets", "",
              "| ratio | value | target | met |", "| --- | ---: | ---: | :---: |"]
     for r in res["ratios"]:
