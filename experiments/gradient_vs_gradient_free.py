@@ -17,9 +17,9 @@ on the held-out plants (:func:`tuning.baselines.heldout_curve`).  Budget: the Ad
 rollouts (iterations x training plants); each baseline gets the same budget in whole
 generations of 16 candidates; L-BFGS runs the same number of iterations.  A rollout is one forward closed-loop
 simulation of one plant; a gradient iteration counts its n forward rollouts (the backward pass
-is paid in wall time, not in rollouts); L-BFGS's backtracking line search evaluates the loss
-at least once more per iteration, which :func:`tuning.tune` does not count: its rollouts are
-shown as the lower bound 2n per iteration.  Wall time excludes compilation (each method's
+is paid in wall time, not in rollouts); L-BFGS's rollouts include its backtracking line
+search's loss evaluations (n each; :func:`tuning.tune` counts them from optax's
+``num_linesearch_steps``).  Wall time excludes compilation (each method's
 compile time is reported apart).  Targets: the CMA-ES final training loss; the table gives
 each method's rollouts and wall time to reach it (first incumbent at or below it).
 
@@ -105,7 +105,7 @@ def incumbents(prob, res):
         else:  # a gradient run: the iterate of that iteration
             X.append(baselines.flat_x(prob, jtu.tree_unflatten(treedef, [jnp.asarray(g) for g in h["gains"]])))
             own.append(h["objective"] if h["accepted"] else np.nan)
-            roll.append((h["iteration"] + 1) * per)
+            roll.append(h.get("rollouts", (h["iteration"] + 1) * per))  # L-BFGS: its line searches too
         wall.append(h["wall"])
     return np.stack(X), np.asarray(own, float), np.asarray(roll), np.asarray(wall, float)
 
@@ -160,8 +160,6 @@ def run(cfg, log=print):
         train = score_all(score, X)
         heldout = score_all(lambda Z: held(Z)[0], X)
         stable = score_all(lambda Z: held(Z)[2], X)
-        if m == "lbfgs":
-            roll = 2 * roll  # + at least one line-search evaluation per iteration (not counted by tune)
         ok = np.isfinite(own)
         mismatch = float(np.max(np.abs(train[ok] - own[ok]) / np.maximum(np.abs(own[ok]), 1e-12))) if ok.any() else 0.0
         # a gradient iterate may be worse than an earlier one: the incumbent is the best so far
@@ -224,8 +222,8 @@ def markdown(s) -> str:
          f"CVaR_0.9 of the effort ∫‖τ‖²dt (N² m² s); baselines' population {st['popsize']}; {st['steps']} steps of {st['dt'] * 1e3:g} ms. Every incumbent is rescored "
          f"on the same training plants (same loss for every method) and on {st['n_heldout']} held-out plants. "
          f"Design: training loss {s['design_train']:.4g}, held-out {s['design_heldout']:.4g}. Target: CMA-ES's final "
-         f"training loss {s['target_cma_final_train']:.4g}. Wall time excludes compilation (apart). L-BFGS rollouts: "
-         "lower bound (2 per plant and iteration; its line search is not counted by tuning.tune).", "",
+         f"training loss {s['target_cma_final_train']:.4g}. Wall time excludes compilation (apart). L-BFGS rollouts "
+         "include its line search's loss evaluations.", "",
          "| method | final training loss | final held-out loss | held-out stable | rollouts | wall s | compile s | "
          "rollouts to CMA-ES final | wall s to CMA-ES final | wall speed-up vs CMA-ES (incl. compile) |",
          "|---|---|---|---|---|---|---|---|---|---|"]
@@ -236,7 +234,7 @@ def markdown(s) -> str:
             sp = (f"{f(t['speedup_vs_cma_wall'], '.1f')}x ({f(t['speedup_vs_cma_wall_incl_compile'], '.2f')}x)"
                   if t["speedup_vs_cma_wall"] is not None else "not reached")
         L.append(f"| {LABELS[m]} | {t['final_train']:.4g} | {t['final_heldout']:.4g} | {t['final_heldout_stable']:.3f} | "
-                 f"{t['rollouts']}{' (≥)' if m == 'lbfgs' else ''} | {t['wall_s']:.2f} | {t['compile_s']:.1f} | "
+                 f"{t['rollouts']} | {t['wall_s']:.2f} | {t['compile_s']:.1f} | "
                  f"{f(t['rollouts_to_cma'], 'd')} | {f(t['wall_to_cma_s'], '.3f')} | {sp} |")
     L += ["", "Rollouts / wall s (compile excluded) to reach a fraction of CMA-ES's improvement over the design "
           "(training loss):", "",

@@ -58,6 +58,7 @@ def config(quick: bool, platform_name: str) -> dict:
             mujoco_samples=2, rollout_batch=16, grad_batch=16, grad_steps=20,
             memory_horizons=[20], checkpoint_every=10, compile_steps=20, compile_plain=False,
             hand_batches=[16], hand_steps=20, extra=[], profile_batches=[16],
+            fused_cases=[("planar2", "float32", 16, 20)],
             unroll_cases=[("planar2", 16, 20, (1, 4))],
         )
     gpu = platform_name != "cpu"
@@ -78,6 +79,13 @@ def config(quick: bool, platform_name: str) -> dict:
         hand_batches=[16, 1024, 16384, 1 << 20] if gpu else [16, 4096], hand_steps=200,
         # the issue's GPU targets: 2-link fp32 at batch 1024 and 2^20, horizon 1000
         extra=[("planar2", "PD", "float32", 1024, 1000)] + ([("planar2", "PD", "float32", 1 << 20, 1000)] if gpu else []),
+        # the whole-horizon kernel (robjax.fused_rollout): the issue's 2-link targets, the MJX
+        # batches in float64 (the ratio to MJX), the Puma
+        fused_cases=([("planar2", "float32", 1024, 1000), ("planar2", "float32", 1 << 20, 1000),
+                      ("planar2", "float32", 16384, 200), ("puma560", "float32", 16384, 200)]
+                     + [(r, "float64", B, 200) for r in ("planar2", "puma560") for B in (1024, 16384)]) if gpu else
+                    [("planar2", "float32", 16, 200), ("planar2", "float32", 1024, 1000), ("planar2", "float32", 4096, 200),
+                     ("puma560", "float32", 4096, 200)] + [(r, "float64", B, 200) for r in ("planar2", "puma560") for B in (16, 256)],
         # kernels per step and launch cost; scan unrolling (XLA may fuse across unrolled steps)
         profile_batches=[1, 1024] if gpu else [16],
         unroll_cases=[("hand", 1024, 1000, (1, 10, 50)), ("planar2", 1024, 1000, (1, 10, 50)),
@@ -342,6 +350,35 @@ def mujoco_rollout_open_loop(robot, batch, steps):
     return batch * steps / (time.perf_counter() - t0)
 
 
+def measure_fused(robot, dtype_name, B, steps, repeats):
+    """:func:`robjax.fused_rollout.pd_setpoint_rollout` (the whole-horizon kernel on a GPU,
+    its plain loop elsewhere) on the bench's closed loop: PD to the set point, Euler, dt."""
+    import jax
+    import jax.numpy as jnp
+
+    from robjax import fused_rollout
+
+    dtype = jnp.dtype(dtype_name)
+    plant = _robot(robot, dtype)
+    n = plant.dof
+    qr, _ = _setpoint(n, dtype)
+    kernel = "pallas" if jax.default_backend() == "gpu" else "loop"
+
+    def ise(kind):
+        return jax.jit(lambda q0: fused_rollout.pd_setpoint_rollout(
+            plant, np.full(n, 100.0), np.full(n, 20.0), np.asarray(qr), q0, dt=DT, steps=steps, kernel=kind)[2])
+
+    q0 = _q0(B, n, dtype)
+    f = ise(kernel)
+    best, first = _timeit(f, q0, repeats=repeats)
+    out = dict(robot=robot, dtype=dtype_name, batch=B, steps=steps, kernel=kernel,
+               env_steps_per_s=B * steps / best, run_s=best, first_call_s=first)
+    if kernel == "pallas" and B <= 16384:  # the kernel's numbers against the same step as a plain XLA loop
+        a, b = np.asarray(f(q0), np.float64), np.asarray(ise("loop")(q0), np.float64)
+        out["max_rel_diff_vs_loop"] = float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-30)))
+    return out
+
+
 def measure_mjx(robot, dtype_name, B, steps, repeats):
     import jax
     import jax.numpy as jnp
@@ -591,6 +628,20 @@ def ratios(res: dict) -> list[dict]:
         if r["robot"] == "planar2" and r["law"] == "PD" and r["dtype"] == "float32" and r["steps"] == 1000 and r["fast_path"]:
             add(f"{'GPU' if res['env']['platform'] != 'cpu' else 'CPU'} 2-link fp32 env-steps/s, B={r['batch']} T=1000", r["env_steps_per_s"],
                 (1e9 if r["batch"] <= 1024 else 1e11) if res["env"]["platform"] != "cpu" else None)
+    gpu = res["env"]["platform"] != "cpu"
+    for f in res.get("fused", []):
+        tag = f"whole-horizon kernel ({f['kernel']}) {f['robot']} {f['dtype']}"
+        if f["robot"] == "planar2" and f["dtype"] == "float32":
+            h = _find(H, batch=f["batch"], steps=f["steps"])
+            if h:
+                add(f"{tag} / hand-written loop, B={f['batch']} T={f['steps']}", f["env_steps_per_s"] / h["env_steps_per_s"], 0.5)
+            if f["steps"] == 1000:
+                add(f"{tag} env-steps/s, B={f['batch']} T=1000", f["env_steps_per_s"],
+                    (1e9 if f["batch"] <= 1024 else 1e11) if gpu else None)
+        m = _find(res["mjx"], robot=f["robot"], dtype=f["dtype"], batch=f["batch"], steps=f["steps"])
+        if m:
+            add(f"{tag} / MJX, B={f['batch']}", f["env_steps_per_s"] / m["env_steps_per_s"],
+                50.0 if gpu and f["batch"] >= 16384 else None)
     for g in res["gradients"]:
         hand = g["robot"] == "hand"
         out.append(dict(name=f"reverse-mode grad / forward, {'hand-written 2-link loop' if hand else g['robot']} "
@@ -641,6 +692,14 @@ def markdown(res: dict) -> str:
               "| --- | --- | ---: | ---: | ---: | ---: |"]
     for r in res["mjx"]:
         lines.append(f"| {r['robot']} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['env_steps_per_s']:.3g} | {r['first_call_s']:.2f} |")
+    lines += ["", "## Whole-horizon kernel (robjax.fused_rollout, PD set point)", "",
+              "| robot | dtype | batch | steps | kernel | env-steps/s | run s | first call s | ISE vs plain loop (max rel) |",
+              "| --- | --- | ---: | ---: | --- | ---: | ---: | ---: | ---: |"]
+    for r in res.get("fused", []):
+        diff = r.get("max_rel_diff_vs_loop")
+        lines.append(f"| {r['robot']} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['kernel']} | "
+                     f"{r['env_steps_per_s']:.3g} | {r['run_s']:.3g} | {r['first_call_s']:.2f} | "
+                     f"{'' if diff is None else f'{diff:.1e}'} |")
     lines += ["", "## Baselines", "", "| baseline | env-steps/s |", "| --- | ---: |"]
     for k, v in res["baselines"].items():
         if isinstance(v, list):
@@ -684,8 +743,8 @@ def markdown(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-SECTIONS = ("hand", "profile", "unroll", "baselines", "mjx", "extra", "reference", "gradients", "compile",
-            "memory", "cases", "job")
+SECTIONS = ("hand", "profile", "unroll", "baselines", "mjx", "extra", "fused", "reference", "gradients",
+            "compile", "memory", "cases", "job")
 """The suite's sections, in the order they run (``--sections`` picks some)."""
 
 
@@ -759,7 +818,7 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
     if unknown:
         raise ValueError(f"sections: unknown {sorted(unknown)}; choose from {SECTIONS}")
     res = dict(schema=SCHEMA, quick=quick, env=env, config={k: v for k, v in cfg.items()},
-               sections=list(sections), rollouts=[], mjx=[], baselines={}, gradients=[], compile=[],
+               sections=list(sections), rollouts=[], mjx=[], fused=[], baselines={}, gradients=[], compile=[],
                memory=[], profile=[], errors={})
 
     def attempt(key, fn):
@@ -833,6 +892,14 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
             if r:
                 log(f"rollout {robot} {law} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g}")
         save(res)
+    if "fused" in sections:
+        for robot, dt, B, T in cfg["fused_cases"]:
+            r = attempt(f"fused {robot} {dt} {B} T={T}", lambda: measure_fused(robot, dt, B, T, cfg["repeats"]))
+            if r:
+                res["fused"].append(r)
+                log(f"fused ({r['kernel']}) {robot} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g} env-steps/s "
+                    f"(first {r['first_call_s']:.2f} s)")
+        save(res)
     if "reference" in sections:
         for robot, law, dt, B in cfg["reference_cases"]:
             r = rollout(f"plain {robot} {law} {dt} {B}", robot, law, dt, B, cfg["steps"], cfg["repeats"], fast=False)
@@ -887,12 +954,12 @@ def merge(results: list[dict]) -> dict:
     """One result from several partial runs of the suite on the same device (e.g. sections
     split over calls): lists are concatenated, baselines and errors joined; the ratios are
     recomputed over the union."""
-    out = dict(results[0], rollouts=[], mjx=[], gradients=[], compile=[], memory=[], profile=[],
+    out = dict(results[0], rollouts=[], mjx=[], fused=[], gradients=[], compile=[], memory=[], profile=[],
                baselines={}, errors={}, sections=[])
     for r in results:
         if r["env"]["device"] != out["env"]["device"]:
             raise ValueError(f"merge: results from different devices ({r['env']['device']} and {out['env']['device']})")
-        for key in ("rollouts", "mjx", "gradients", "compile", "memory", "profile", "sections"):
+        for key in ("rollouts", "mjx", "fused", "gradients", "compile", "memory", "profile", "sections"):
             out[key] += r.get(key, [])
         out["baselines"].update({k: v for k, v in r["baselines"].items() if v is not None})
         out["errors"].update(r["errors"])

@@ -115,6 +115,10 @@ def test_nominal_returns_to_known_design():
     res = tuning.tune(prob, optimizer="lbfgs", iters=40, patience=3, tol=1e-12)
     np.testing.assert_allclose(res.gains.kp, design.kp, rtol=1e-4)
     np.testing.assert_allclose(res.gains.kd, design.kd, rtol=1e-4)
+    # rollouts count every line-search evaluation: at least one per step beyond the gradient's
+    roll = [h["rollouts"] for h in res.history]
+    assert roll[0] == 1 and all(b >= a + 2 for a, b in zip(roll, roll[1:]))
+    assert res.solver["rollouts"] >= 2 * res.solver["iterations_run"] - 1
 
 
 # ----------------------------------------------------------------------------- gradients

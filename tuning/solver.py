@@ -54,6 +54,16 @@ def _optimizer(optimizer, lr, clip):
     raise ValueError(f"optimizer must be 'adam', 'lbfgs' or an optax.GradientTransformation, got {optimizer!r}")
 
 
+def _linesearch_evaluations(opt_state) -> int:
+    """Loss evaluations the optimiser's line search spent on its last step (L-BFGS: optax's
+    ``num_linesearch_steps``; 0 for optimisers without a line search)."""
+    try:
+        n = optax.tree_utils.tree_get(opt_state, "num_linesearch_steps")
+    except (KeyError, ValueError, AttributeError):
+        return 0
+    return 0 if n is None else int(n)
+
+
 def _set_lr(state, lr):
     if hasattr(state, "hyperparams") and "learning_rate" in state.hyperparams:
         hp = dict(state.hyperparams)
@@ -262,7 +272,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                 iteration=k, loss=loss_f, objective=float(parts["objective"]), goals=_floats(parts["goals"]),
                 constraints=_floats(parts["constraints"]), grad_norm=gnorm, lr=st["lr"], accepted=accepted,
                 n_diverged=nbad, gains=_gains_lists(_params.to_gains(problem.free, problem.gains, x)),
-                wall=time.perf_counter() - t_start - compile_s))
+                rollouts=st["rollouts"], wall=time.perf_counter() - t_start - compile_s))
             if not accepted:
                 st["lr"] = st["lr"] / 2.0
                 st["messages"].append(f"iteration {k}: step rejected ({reason}); "
@@ -294,6 +304,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                     st["best"] = np.inf  # the loss changed with λ
                 if not st["done"]:
                     st["x"], st["opt"] = step_c(x, st["opt"], loss, grad, plants, st["lam"])
+                    st["rollouts"] += n_real * n_tasks * _linesearch_evaluations(st["opt"])
             st["it"] = k + 1
             st["wall"] = time.perf_counter() - t_start - compile_s
             snap = (dict(st), len(st["history"]), len(st["messages"]))

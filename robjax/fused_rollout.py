@@ -1,0 +1,191 @@
+"""Whole-horizon rollout kernel: PD set-point regulation of a serial chain, every time step
+of every environment inside one GPU kernel (Pallas), the state kept on chip.
+
+``simulate`` compiles one control period to a few fused kernels and launches them once per
+time step; at small batches a GPU then waits on launches (bench: ~5 us per step at batch
+1024 on an H100), and at large ones each kernel round-trips the state through memory.  Here
+the loop over time runs *inside* the kernel: one launch for the horizon, each thread block
+holding ``block`` environments' joint positions and velocities in registers, written back
+once at the end.
+
+The closed loop is the bench's (``robjax.bench``): PD on the true state to a constant
+reference, tau = K_P (q_r - q) - K_D qd, the chain's friction, forward dynamics by the
+unrolled CRBA + RNEA + LDL^T (:mod:`robjax.plants._unrolled`, :mod:`robjax._ldlt`, the
+same scalar code as the fast path) and semi-implicit Euler,
+
+    qd_{k+1} = qd_k + h M^-1 (tau_k - n(q_k, qd_k)),   q_{k+1} = q_k + h qd_{k+1},
+
+with the integrated squared error ISE = h sum_k |q_r - q_k|^2 (k = 0 .. T-1).  Plant,
+gains and reference are constants folded into the kernel (concrete values, as the fast path
+closes over them); the initial states are the batch.  No trajectory is recorded and no
+divergence guard is applied: it is the Monte Carlo throughput path, checked against
+``simulate`` in the tests (tests/test_fused_rollout.py).
+
+:func:`pd_setpoint_rollout` runs the Pallas kernel on a GPU and the same step function as a
+plain ``fori_loop`` over the batch elsewhere (``kernel="auto"``); its gradient (``jax.grad``
+w.r.t. the initial states) is taken through the plain loop (``custom_vjp``).
+"""
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from robjax import _ldlt
+from robjax import _scalar as s
+from robjax._checks import is_concrete
+from robjax.plants import _unrolled
+from robjax.plants.chain import SerialChain
+
+KERNELS = ("auto", "pallas", "loop")
+
+
+def _constants(plant, kp, kd, q_ref):
+    """Python-float constants of the closed loop (ValueError naming a traced or bad one)."""
+    if not isinstance(plant, SerialChain):
+        raise ValueError(f"plant must be a robjax.plants.SerialChain, got {type(plant).__name__}")
+    if not all(is_concrete(x) for x in jax.tree.leaves(plant)):
+        raise ValueError("plant: every leaf must be concrete (the kernel folds the plant in as constants)")
+    n = plant.dof
+    out = []
+    for name, v in (("kp", kp), ("kd", kd), ("q_ref", q_ref)):
+        if not is_concrete(v):
+            raise ValueError(f"{name} must be concrete (folded into the kernel), got a tracer")
+        a = np.broadcast_to(np.asarray(v, np.float64), (n,))
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} must be finite, got {a}")
+        out.append([float(x) for x in a])
+    G = np.asarray(plant.gear_ratio, np.float64)  # joint-side friction, as SerialChain._joint_side_motor
+    fv = G**2 * np.asarray(plant.viscous, np.float64)
+    fc = np.abs(G)[:, None] * np.asarray(plant.coulomb, np.float64)
+    friction = ([float(x) for x in fv], [tuple(float(y) for y in r) for r in fc], float(plant.coulomb_width))
+    return out, friction
+
+
+def _step_fn(plant, kp, kd, q_ref, dt):
+    """(q list, qd list) -> (q list, qd list, |q_r - q|^2): one period on scalars (arrays of
+    any one shape: a kernel block or the whole batch)."""
+    (kp, kd, qr), (fv, fc, width) = _constants(plant, kp, kd, q_ref)
+    links, a0 = _unrolled.link_data(plant)
+    n = plant.dof
+
+    def friction(i, v):  # f_v v + tanh(v / w) (c_m + c_p tanh(v / w)), as SerialChain.friction
+        t = jnp.tanh(v / width)
+        c_m, c_p = 0.5 * (fc[i][0] - fc[i][1]), 0.5 * (fc[i][0] + fc[i][1])
+        return s.add(s.mul(fv[i], v), s.mul(t, s.add(c_m, s.mul(c_p, t))))
+
+    def step(q, qd):
+        err = [s.sub(qr[i], q[i]) for i in range(n)]
+        tau = [s.sub(s.mul(kp[i], err[i]), s.mul(kd[i], qd[i])) for i in range(n)]
+        kin = _unrolled.kinematics(links, q)
+        M = _unrolled.crba(links, kin)
+        nb = _unrolled.rnea(links, a0, kin, qd, [0.0] * n)
+        qdd = _ldlt.ldlt_solve_scalars(M, [s.sub(s.sub(tau[i], friction(i, qd[i])), nb[i]) for i in range(n)])
+        qd = [s.add(qd[i], s.mul(dt, qdd[i])) for i in range(n)]
+        q = [s.add(q[i], s.mul(dt, qd[i])) for i in range(n)]
+        return q, qd, s.add(*(s.mul(e, e) for e in err))
+
+    return step
+
+
+def _horizon(step, q, qd, steps, dt):
+    """fori_loop over the horizon: (q, qd, ISE) after ``steps`` periods from lists q, qd."""
+    like = q[0]
+
+    def arr(x):
+        return x if not isinstance(x, float) else jnp.full(like.shape, x, like.dtype)
+
+    def body(_, c):
+        q, qd, J = c
+        q, qd, e2 = step(list(q), list(qd))
+        return tuple(map(arr, q)), tuple(map(arr, qd)), J + dt * arr(e2)
+
+    q, qd, J = jax.lax.fori_loop(0, steps, body, (tuple(q), tuple(qd), like - like))
+    return list(q), list(qd), J
+
+
+def _triton_params(block):
+    """Triton (not Mosaic GPU) compiler parameters: a block's environments one per lane."""
+    from jax.experimental.pallas import triton as plt
+
+    params = getattr(plt, "CompilerParams", None) or getattr(plt, "TritonCompilerParams")
+    return params(num_warps=max(1, block // 32), num_stages=1)
+
+
+def _pallas(step, q0, qd0, steps, dt, block, interpret):
+    from jax.experimental import pallas as pl
+
+    B, n = q0.shape
+    spec = pl.BlockSpec((block,), lambda i: (i,))
+
+    def kernel(*refs):
+        q = [r[...] for r in refs[:n]]
+        qd = [r[...] for r in refs[n:2 * n]]
+        q, qd, J = _horizon(step, q, qd, steps, dt)
+        for r, v in zip(refs[2 * n:], q + qd + [J]):
+            r[...] = v
+
+    outs = pl.pallas_call(
+        kernel, grid=(B // block,), in_specs=[spec] * (2 * n), out_specs=[spec] * (2 * n + 1),
+        out_shape=[jax.ShapeDtypeStruct((B,), q0.dtype)] * (2 * n + 1), interpret=interpret,
+        compiler_params=_triton_params(block),
+    )(*[q0[:, i] for i in range(n)], *[qd0[:, i] for i in range(n)])
+    return jnp.stack(outs[:n], 1), jnp.stack(outs[n:2 * n], 1), outs[2 * n]
+
+
+def _loop(step, q0, qd0, steps, dt):
+    n = q0.shape[1]
+    q, qd, J = _horizon(step, [q0[:, i] for i in range(n)], [qd0[:, i] for i in range(n)], steps, dt)
+    return jnp.stack(q, 1), jnp.stack(qd, 1), J
+
+
+def pd_setpoint_rollout(plant, kp, kd, q_ref, q0, qd0=None, *, dt: float, steps: int,
+                        kernel: str = "auto", block: int = 128, interpret: bool = False):
+    """(q_T (B, n), qd_T (B, n), ISE (B,)) of PD set-point regulation from a batch of initial
+    states (module docstring).  ``kernel``: "pallas" (one GPU kernel for the whole horizon;
+    ``interpret=True`` runs it on any backend, slowly, to check it), "loop" (the same step
+    as a plain ``fori_loop`` over the batch) or "auto" (pallas on a GPU, else loop).  The batch
+    is padded to a multiple of ``block`` for the kernel."""
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
+    if not (isinstance(steps, int) and steps >= 1):
+        raise ValueError(f"steps must be a positive int, got {steps!r}")
+    if not (isinstance(dt, (int, float)) and dt > 0):
+        raise ValueError(f"dt must be a positive number, got {dt!r}")
+    if not (isinstance(block, int) and block >= 1 and block & (block - 1) == 0):
+        raise ValueError(f"block must be a positive power of two, got {block!r}")
+    q0 = jnp.asarray(q0)
+    if q0.ndim != 2 or q0.shape[1] != plant.dof:
+        raise ValueError(f"q0 must have shape (batch, {plant.dof}), got {q0.shape}")
+    qd0 = jnp.zeros_like(q0) if qd0 is None else jnp.asarray(qd0, q0.dtype)
+    if qd0.shape != q0.shape:
+        raise ValueError(f"qd0 must have the shape of q0 {q0.shape}, got {qd0.shape}")
+    step = _step_fn(plant, kp, kd, q_ref, float(dt))
+    use_pallas = kernel == "pallas" or (kernel == "auto" and jax.default_backend() == "gpu")
+    return _rollout(step, float(dt), steps, block, interpret, use_pallas, q0, qd0)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1, 2, 3, 4, 5))
+def _rollout(step, dt, steps, block, interpret, use_pallas, q0, qd0):
+    if not use_pallas:
+        return _loop(step, q0, qd0, steps, dt)
+    B = q0.shape[0]
+    pad = (-B) % block
+    if pad:
+        q0, qd0 = (jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]) for x in (q0, qd0))
+    q, qd, J = _pallas(step, q0, qd0, steps, dt, block, interpret)
+    return q[:B], qd[:B], J[:B]
+
+
+def _rollout_fwd(step, dt, steps, block, interpret, use_pallas, q0, qd0):
+    return _rollout(step, dt, steps, block, interpret, use_pallas, q0, qd0), (q0, qd0)
+
+
+def _rollout_bwd(step, dt, steps, block, interpret, use_pallas, res, cot):
+    _, vjp = jax.vjp(lambda a, b: _loop(step, a, b, steps, dt), *res)
+    return vjp(cot)
+
+
+_rollout.defvjp(_rollout_fwd, _rollout_bwd)

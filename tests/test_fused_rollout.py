@@ -1,0 +1,106 @@
+"""The whole-horizon kernel (robjax.fused_rollout) against simulate: same closed loop (PD to
+a set point, the chain's friction, semi-implicit Euler), same final state and ISE to
+rounding in float64, the Pallas kernel run in interpret mode on CPU; its gradient; its
+lowering for a GPU (Triton, checked by exporting for CUDA without one); bad input."""
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from robjax import fused_rollout as fr
+from robjax import plants
+from robjax.control import PD, PDGains
+from robjax.simulate import simulate
+
+DT, T, B = 1e-3, 30, 8
+ARMS = {"planar2": plants.planar(2), "puma560": plants.puma560()}
+
+
+def _case(name):
+    plant = ARMS[name]
+    n = plant.dof
+    qr = np.linspace(0.3, -0.4, n)
+    kp, kd = np.full(n, 100.0), np.linspace(15.0, 25.0, n)
+    q0 = 0.1 * jax.random.normal(jax.random.key(0), (B, n))
+    qd0 = 0.2 * jax.random.normal(jax.random.key(1), (B, n))
+    return plant, kp, kd, qr, q0, qd0
+
+
+def _reference(plant, kp, kd, qr, q0, qd0):
+    """simulate over T + 1 periods: its last recorded state is the state after T steps."""
+    n = plant.dof
+    qr_ = jnp.asarray(qr)
+
+    def one(q, qd):
+        tr = simulate(plant, PD(), PDGains(jnp.asarray(kp), jnp.asarray(kd)), lambda t: (qr_, 0 * qr_, 0 * qr_),
+                      (q, qd), dt=DT, steps=T + 1, integrator="euler")
+        return tr.q[-1], tr.qd[-1], jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
+
+    assert n == q0.shape[1]
+    return jax.jit(jax.vmap(one))(q0, qd0)
+
+
+@pytest.mark.parametrize("name", list(ARMS))
+def test_kernel_and_loop_equal_simulate(name):
+    plant, kp, kd, qr, q0, qd0 = _case(name)
+    ref = _reference(plant, kp, kd, qr, q0, qd0)
+    for kernel in ("loop", "pallas"):
+        got = fr.pd_setpoint_rollout(plant, kp, kd, qr, q0, qd0, dt=DT, steps=T, kernel=kernel, block=4,
+                                     interpret=True)
+        for a, b, what in zip(got, ref, ("q_T", "qd_T", "ISE")):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=f"{name} {kernel} {what}")
+    # a batch that is not a multiple of the block is padded and cut back
+    got = fr.pd_setpoint_rollout(plant, kp, kd, qr, q0[:5], qd0[:5], dt=DT, steps=T, kernel="pallas", block=4,
+                                 interpret=True)
+    np.testing.assert_allclose(got[2], ref[2][:5], rtol=1e-10)
+
+
+def test_gradient_jit_and_vmap():
+    plant, kp, kd, qr, q0, qd0 = _case("planar2")
+
+    def ise(kernel, q):
+        return jnp.sum(fr.pd_setpoint_rollout(plant, kp, kd, qr, q, qd0, dt=DT, steps=T, kernel=kernel, block=4,
+                                              interpret=True)[2])
+
+    g_ref = jax.grad(lambda q: jnp.sum(_reference(plant, kp, kd, qr, q, qd0)[2]))(q0)
+    for kernel in ("loop", "pallas"):
+        np.testing.assert_allclose(jax.jit(jax.grad(lambda q: ise(kernel, q)))(q0), g_ref, rtol=1e-9, atol=1e-14)
+    # central differences on one entry
+    e = jnp.zeros_like(q0).at[2, 1].set(1e-6)
+    fd = (ise("loop", q0 + e) - ise("loop", q0 - e)) / 2e-6
+    np.testing.assert_allclose(g_ref[2, 1], fd, rtol=1e-6)
+    batched = jax.vmap(lambda q: fr.pd_setpoint_rollout(plant, kp, kd, qr, q, dt=DT, steps=T, kernel="loop")[2])(
+        jnp.stack([q0, 2 * q0]))
+    np.testing.assert_allclose(batched[1], fr.pd_setpoint_rollout(plant, kp, kd, qr, 2 * q0, dt=DT, steps=T)[2],
+                               rtol=1e-12)
+
+
+def test_lowers_for_gpu_with_triton():
+    """The kernel's Triton lowering, without a GPU: exporting for CUDA lowers the pallas_call."""
+    pytest.importorskip("jax.experimental.pallas.triton")
+    plant, kp, kd, qr, _, _ = _case("planar2")
+    f = jax.jit(lambda q: fr.pd_setpoint_rollout(plant, kp, kd, qr, q, dt=DT, steps=1000, kernel="pallas"))
+    exp = jax.export.export(f, platforms=["cuda"], disabled_checks=[
+        jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(jnp.zeros((1024, 2), jnp.float32))
+    assert "__gpu$xla.gpu.triton" in exp.mlir_module()
+
+
+def test_bad_input_names_the_argument():
+    plant, kp, kd, qr, q0, _ = _case("planar2")
+    kw = dict(dt=DT, steps=T)
+    with pytest.raises(ValueError, match="q0"):
+        fr.pd_setpoint_rollout(plant, kp, kd, qr, q0[:, :1], **kw)
+    with pytest.raises(ValueError, match="kernel"):
+        fr.pd_setpoint_rollout(plant, kp, kd, qr, q0, kernel="cuda", **kw)
+    with pytest.raises(ValueError, match="block"):
+        fr.pd_setpoint_rollout(plant, kp, kd, qr, q0, block=100, **kw)
+    with pytest.raises(ValueError, match="steps"):
+        fr.pd_setpoint_rollout(plant, kp, kd, qr, q0, dt=DT, steps=0)
+    with pytest.raises(ValueError, match="kp"):
+        fr.pd_setpoint_rollout(plant, np.array([np.nan, 1.0]), kd, qr, q0, **kw)
+    with pytest.raises(ValueError, match="plant"):
+        jax.jit(lambda m: fr.pd_setpoint_rollout(dataclasses.replace(plant, mass=m), kp, kd, qr, q0, **kw))(plant.mass)
+    with pytest.raises(ValueError, match="plant"):
+        fr.pd_setpoint_rollout(plants.single_joint(), kp[:1], kd[:1], qr[:1], q0[:, :1], **kw)
