@@ -4,7 +4,7 @@
 ``dynamics`` (one API for every plant), ``plants`` (the seeds' robots), ``actuators``
 (DC motor), ``integrators`` (Euler, RK4), ``trajectory``, ``lie``, ``linalg``, ``control``
 (control laws under one protocol, one gains family), ``simulate`` (lax.scan rollouts),
-``uncertainty``, ``metrics``, ``design`` (analytic designs and verification), ``sharding``
+``fused_rollout`` (the whole-horizon GPU kernel), ``uncertainty``, ``metrics``, ``design`` (analytic designs and verification), ``sharding``
 (the sample axis over many devices) and ``mjx``
 (MuJoCo MJX backend, imported on first use so that ``import robjax`` stays light).
 """
@@ -13,7 +13,7 @@ import importlib as _importlib
 __version__ = "0.1.0"
 
 _SUBMODULES = (
-    "actuators", "control", "design", "dynamics", "integrators", "lie", "linalg", "metrics", "nn",
+    "actuators", "control", "design", "dynamics", "fused_rollout", "integrators", "lie", "linalg", "metrics", "nn",
     "mjx", "plants", "sharding", "simulate", "trajectory", "uncertainty",
 )
 __all__ = list(_SUBMODULES)
