@@ -464,7 +464,7 @@ def measure_tuning_gradient(controller: str, repeats: int) -> dict:
     fwd, fwd_first = _timeit(jax.jit(make_loss(prob, axes, n_real)), x, plants, lam, 1.0, repeats=repeats)
     rev, rev_first = _timeit(jax.jit(make_loss_and_grad(prob, axes, n, n_real)), x, plants, lam, 1.0, repeats=repeats)
     return dict(robot=f"{cfg['plant']} {controller} (robjax-tune default)", batch=n, steps=prob.steps,
-                n_params=int(sum(np.size(v) for v in jax.tree.leaves(x))), forward_s=fwd, reverse_s=rev,
+                n_params=_params.count(prob.free, prob.gains), forward_s=fwd, reverse_s=rev,
                 reverse_over_forward=rev / fwd, forward_first_call_s=fwd_first, reverse_first_call_s=rev_first)
 
 

@@ -57,9 +57,8 @@ def _constants(plant, kp, kd, q_ref):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{name} must be finite, got {a}")
         out.append([float(x) for x in a])
-    G = np.asarray(plant.gear_ratio, np.float64)  # joint-side friction, as SerialChain._joint_side_motor
-    fv = G**2 * np.asarray(plant.viscous, np.float64)
-    fc = np.abs(G)[:, None] * np.asarray(plant.coulomb, np.float64)
+    with jax.ensure_compile_time_eval():  # concrete values even when called under jit
+        _, fv, fc = (np.asarray(x, np.float64) for x in plant._joint_side_motor())
     friction = ([float(x) for x in fv], [tuple(float(y) for y in r) for r in fc], float(plant.coulomb_width))
     return out, friction
 

@@ -257,6 +257,12 @@ class Spec(NamedTuple):
     noise: NoiseRange | None = None
 
 
+def perturbed_fields(spec: Spec) -> set[str]:
+    """The plant fields ``spec`` changes: every perturbation's field and its ``also`` leaves
+    (a sample equals the nominal plant in every other field)."""
+    return {name for p in spec.perturbations for name in (p.field, *p.also)}
+
+
 def valid_fields(plant) -> list[str]:
     """Names of the plant's array leaves that a :class:`Perturbation` may name."""
     return [f.name for f in dataclasses.fields(plant)

@@ -62,15 +62,9 @@ def sample_values_raw(problem, x, plant, goals=None, task=None):
 
 def perturbed_fields(problem):
     """The plant fields the problem's uncertainty perturbs (None: not known, e.g. a callable)."""
-    from robjax.uncertainty import Spec
+    from robjax import uncertainty as unc
 
-    if not isinstance(problem.uncertainty, Spec):
-        return None
-    fields = set()
-    for p in problem.uncertainty.perturbations:
-        fields.add(p.field)
-        fields.update(p.also)
-    return fields
+    return unc.perturbed_fields(problem.uncertainty) if isinstance(problem.uncertainty, unc.Spec) else None
 
 
 def fold_nominal(problem, plants, axes):

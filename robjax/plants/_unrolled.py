@@ -392,22 +392,17 @@ def forward_dynamics(chain, q, qd, tau):
     def jvp(primals, tangents):
         traced, q, qd, tau = primals
         d_traced, dq, dqd, dtau = tangents
-        p = rebuild(traced)
-        qdd, factors = _fd_primal(p, q, qd, tau)
+        qdd, factors = _fd_primal(rebuild(traced), q, qd, tau)
         dq, dqd, dtau = (_zeros_if_symbolic(t, x) for t, x in ((dq, q), (dqd, qd), (dtau, tau)))
         L, Dinv, dtype = factors
-        if all(type(t) is jax.custom_derivatives.SymbolicZero for t in d_traced):
-            @jax.checkpoint
-            def tangent(q, qd, qdd, L, Dinv, dq, dqd, dtau):
-                return _fd_tangent(p, q, qd, None, dq, dqd, dtau, qdd, (L, Dinv, dtype))
-            return qdd, tangent(q, qd, qdd, L, Dinv, dq, dqd, dtau)
-        d_traced = [_zeros_if_symbolic(t, x) for t, x in zip(d_traced, traced)]
+        with_params = not all(type(t) is jax.custom_derivatives.SymbolicZero for t in d_traced)
+        d_traced = [_zeros_if_symbolic(t, x) for t, x in zip(d_traced, traced)] if with_params else []
 
         @jax.checkpoint
-        def tangent_p(traced, q, qd, qdd, L, Dinv, d_traced, dq, dqd, dtau):
-            return _fd_tangent(rebuild(traced), q, qd, (rebuild, traced, d_traced), dq, dqd, dtau, qdd,
-                               (L, Dinv, dtype))
-        return qdd, tangent_p(traced, q, qd, qdd, L, Dinv, d_traced, dq, dqd, dtau)
+        def tangent(traced, d_traced, q, qd, qdd, L, Dinv, dq, dqd, dtau):
+            d_params = (rebuild, traced, d_traced) if with_params else None
+            return _fd_tangent(rebuild(traced), q, qd, d_params, dq, dqd, dtau, qdd, (L, Dinv, dtype))
+        return qdd, tangent(traced, d_traced, q, qd, qdd, L, Dinv, dq, dqd, dtau)
 
     fd_traced.defjvp(jvp, symbolic_zeros=True)
     return fd_traced([leaves[i] for i in traced_at], q, qd, tau)
