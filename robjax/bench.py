@@ -455,6 +455,7 @@ def measure_tuning_gradient(controller: str, repeats: int) -> dict:
     from tuning import params as _params
     from tuning.config import load_tune_config
     from tuning.objective import make_loss, make_loss_and_grad
+    from tuning.solver import gradient_mode
 
     cfg = load_tune_config(None, {})
     prob = cli.build_problem(cfg, controller)
@@ -463,9 +464,14 @@ def measure_tuning_gradient(controller: str, repeats: int) -> dict:
     lam = jnp.zeros(len(prob.constraints))
     fwd, fwd_first = _timeit(jax.jit(make_loss(prob, axes, n_real)), x, plants, lam, 1.0, repeats=repeats)
     rev, rev_first = _timeit(jax.jit(make_loss_and_grad(prob, axes, n, n_real)), x, plants, lam, 1.0, repeats=repeats)
+    fm, fm_first = _timeit(jax.jit(make_loss_and_grad(prob, axes, n, n_real, mode="forward")), x, plants, lam, 1.0,
+                           repeats=repeats)
+    p = _params.count(prob.free, prob.gains)
     return dict(robot=f"{cfg['plant']} {controller} (robjax-tune default)", batch=n, steps=prob.steps,
-                n_params=_params.count(prob.free, prob.gains), forward_s=fwd, reverse_s=rev,
-                reverse_over_forward=rev / fwd, forward_first_call_s=fwd_first, reverse_first_call_s=rev_first)
+                n_params=p, forward_s=fwd, reverse_s=rev, forward_mode_s=fm,
+                reverse_over_forward=rev / fwd, forward_mode_over_forward=fm / fwd,
+                tuner_mode=gradient_mode("auto", p), forward_first_call_s=fwd_first,
+                reverse_first_call_s=rev_first, forward_mode_first_call_s=fm_first)
 
 
 def measure_compile(robot, B, steps, fast=True):
@@ -650,8 +656,12 @@ def ratios(res: dict) -> list[dict]:
                         met=None if hand else bool(g["reverse_over_forward"] <= 3.0),
                         note="the baseline's own ratio" if hand else "target is an upper bound"))
         if "forward_mode_over_forward" in g:
-            out.append(dict(name=f"forward-mode (2 gains) / forward, {g['robot']} B={g['batch']}",
-                            value=g["forward_mode_over_forward"], target=None, met=None, note=""))
+            gains = g.get("n_params", 2)
+            tuner = g.get("tuner_mode")
+            out.append(dict(name=f"forward-mode ({gains} gains) / forward, {g['robot']} B={g['batch']}",
+                            value=g["forward_mode_over_forward"], target=3.0 if tuner == "forward" else None,
+                            met=bool(g["forward_mode_over_forward"] <= 3.0) if tuner == "forward" else None,
+                            note=f"tuning.tune's gradient='auto' takes {tuner} mode here" if tuner else ""))
     for c in res["compile"]:
         out.append(dict(name=f"{c['robot']} PD rollout + gradient first call (s), fast={c['fast_path']}, T={c['steps']}",
                         value=c["rollout_plus_gradient_first_call_s"], target=5.0 if c["fast_path"] else None,
@@ -918,7 +928,8 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
             g = attempt(f"tuning gradient {controller}", lambda: measure_tuning_gradient(controller, cfg["repeats"]))
             if g:
                 res["gradients"].append(g)
-                log(f"tuning gradient {g['robot']}: rev/fwd {g['reverse_over_forward']:.2f}")
+                log(f"tuning gradient {g['robot']}: rev/fwd {g['reverse_over_forward']:.2f}, "
+                    f"fwd-mode/fwd {g['forward_mode_over_forward']:.2f} (tune: {g['tuner_mode']})")
         save(res)
     if "compile" in sections:
         for fast in (True, False) if cfg["compile_plain"] else (True,):

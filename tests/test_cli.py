@@ -60,6 +60,7 @@ def _bad_cases(tmp_path):
         ([w("u1.toml", "smaples = 3\n")], "smaples"),
         ([w("u2.toml", "[tuning]\nlearning_rate = 0.1\n")], "tuning.learning_rate"),
         ([w("r1.toml", "[tuning]\nrisk_alpha = 1.0\n")], "tuning.risk_alpha"),
+        ([w("g1.toml", "[tuning]\ngradient = \"backward\"\n")], "tuning.gradient"),
         ([w("r2.toml", "[trajectory]\ndt = 0\n")], "trajectory.dt"),
         ([tiny, "--samples", "-3", "--out", out], "samples"),
         ([tiny, "--samples", "three"], "--samples"),

@@ -139,6 +139,38 @@ def test_gradient_matches_finite_differences(small):
         np.testing.assert_allclose(g[i], (up - dn) / (2 * h), rtol=1e-5)
 
 
+def test_forward_mode_gradient_equals_reverse_mode(small):
+    """make_loss_and_grad(mode="forward"): the per-sample Jacobian by p tangents through one
+    forward pass, contracted with the risk's cotangent, gives reverse mode's loss, parts,
+    gradient and count to 1e-12 (also with padding samples masked out); tune(gradient=
+    "forward") then returns the same gains.  gradient_mode: reverse on a CPU, forward on an
+    accelerator for at most FORWARD_MODE_MAX_PARAMS gains, a ValueError naming the argument."""
+    from tuning.objective import make_loss_and_grad
+    from tuning.solver import FORWARD_MODE_MAX_PARAMS, gradient_mode
+
+    plants, axes, n = small.samples("train")
+    x = params.init_params(small.free, small.gains)
+    lam = jnp.zeros(0)
+    for n_real in (n, n - 2):
+        rev = jax.jit(make_loss_and_grad(small, axes, n, n_real))(x, plants, lam, 10.0)
+        fwd = jax.jit(make_loss_and_grad(small, axes, n, n_real, mode="forward"))(x, plants, lam, 10.0)
+        for u, v in zip(jax.tree.leaves(rev), jax.tree.leaves(fwd)):
+            np.testing.assert_allclose(u, v, rtol=1e-12, atol=1e-15)
+    a = tuning.tune(small, iters=4, lr=0.05, gradient="reverse")
+    b = tuning.tune(small, iters=4, lr=0.05, gradient="forward")
+    assert (a.solver["gradient"], b.solver["gradient"]) == ("reverse", "forward")
+    for u, v in zip(jax.tree.leaves(a.gains), jax.tree.leaves(b.gains)):
+        np.testing.assert_allclose(u, v, rtol=1e-10)
+    assert gradient_mode("auto", 2, "cpu") == "reverse"
+    assert gradient_mode("auto", FORWARD_MODE_MAX_PARAMS, "gpu") == "forward"
+    assert gradient_mode("auto", FORWARD_MODE_MAX_PARAMS + 1, "gpu") == "reverse"
+    assert gradient_mode("forward", 100, "cpu") == "forward"
+    with pytest.raises(ValueError, match="gradient"):
+        tuning.tune(small, iters=1, gradient="backward")
+    with pytest.raises(ValueError, match="mode"):
+        make_loss_and_grad(small, axes, n, mode="adjoint")
+
+
 def test_nominal_fields_folded_into_the_rollout_give_the_same_loss_and_gradient():
     """tuning.objective.fold_nominal: the fields a Spec leaves alone come from the nominal
     plant (concrete), the sampled ones from the batch; a callable uncertainty drawing the same

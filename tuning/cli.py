@@ -245,7 +245,7 @@ def build_problem(cfg: dict, controller: str, *, n_train=None, n_heldout=None, u
         raise ConfigError(f"controller: {controller}: {' '.join(str(e).split())}") from None
 
 
-def precompile(problems: dict, devices, workers=None) -> float:
+def precompile(problems: dict, devices, workers=None, gradient: str = "auto") -> float:
     """Compile every controller's training loss-and-gradient and held-out evaluation at once,
     in threads (XLA compiles one executable on one core: on 2 cores two compile side by
     side); :func:`tuning.tune` and :func:`tuning.evaluate` then find them compiled (or loaded
@@ -256,7 +256,7 @@ def precompile(problems: dict, devices, workers=None) -> float:
     from tuning.evaluate import gains_metrics
 
     t0 = time.perf_counter()
-    jobs = [(tuning.tune, (p,), dict(iters=0, devices=devices)) for p in problems.values()]
+    jobs = [(tuning.tune, (p,), dict(iters=0, devices=devices, gradient=gradient)) for p in problems.values()]
     jobs += [(gains_metrics, (p, p.gains), dict(devices=devices)) for p in problems.values()]
     workers = workers or max(1, min(len(jobs), os.cpu_count() or 1))
     with ThreadPoolExecutor(max_workers=workers) as pool:
@@ -396,7 +396,7 @@ def _run_tune(cfg: dict) -> int:
 
     import tuning
     from tuning import plots
-    t_compile = precompile(problems, n_devices)
+    t_compile = precompile(problems, n_devices, gradient=cfg["tuning"]["gradient"])
     fig_dir = os.path.join(out, "figures")
     os.makedirs(fig_dir, exist_ok=True)
     summary = {}
@@ -404,7 +404,7 @@ def _run_tune(cfg: dict) -> int:
     for c, prob in problems.items():
         cdir = os.path.join(out, c)
         os.makedirs(cdir, exist_ok=True)
-        res = tuning.tune(prob, optimizer=t["optimizer"], iters=cfg["iters"], lr=t["lr"],
+        res = tuning.tune(prob, optimizer=t["optimizer"], iters=cfg["iters"], lr=t["lr"], gradient=t["gradient"],
                           checkpoint_dir=os.path.join(cdir, "checkpoint"),
                           checkpoint_every=t["checkpoint_every"], resume=cfg["resume"], progress=True,
                           evaluate=True, devices=n_devices)

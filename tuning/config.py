@@ -23,7 +23,8 @@ offending key or flag; the command-line front ends turn it into exit status 2.
                  over them (robjax.sharding; any sample count, padded and masked)
     [trajectory] kind = "quintic", q0, qf (a number, broadcast, or one per joint, rad),
                  duration (s), dt (s), steps (the horizon), offset (initial error, rad)
-    [tuning]     lr, optimizer ("adam" | "lbfgs"), risk_alpha (CVaR level of the training
+    [tuning]     lr, optimizer ("adam" | "lbfgs"), gradient ("auto" | "reverse" | "forward":
+                 tuning.tune's differentiation mode), risk_alpha (CVaR level of the training
                  risk), effort_weight, checkpoint_every (iterations)
 
 ``robjax-montecarlo`` keys (flags only): ``gains`` (a robjax-tune result.json), ``samples``,
@@ -58,6 +59,7 @@ CONTROLLERS = ("computed_torque", "pid", "pd", "pd_gravity")
 BACKENDS = ("analytic", "mjx")
 TRAJECTORIES = ("quintic",)
 OPTIMIZERS = ("adam", "lbfgs")
+GRADIENTS = ("auto", "reverse", "forward")
 _OPS = ("scale", "add", "set")
 _DISTS = ("uniform", "normal", "log_uniform")
 
@@ -171,6 +173,7 @@ TUNE_SCHEMA = {
     "tuning": {
         "lr": lambda k, v: _float(k, v, 0.0, lo_open=True),
         "optimizer": lambda k, v: _str(k, v, OPTIMIZERS),
+        "gradient": lambda k, v: _str(k, v, GRADIENTS),
         "risk_alpha": lambda k, v: _float(k, v, 0.0, 1.0, hi_open=True),
         "effort_weight": lambda k, v: _float(k, v, 0.0),
         "checkpoint_every": lambda k, v: _int(k, v, 1),

@@ -18,6 +18,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
 
 from tuning import params as _params
 
@@ -125,11 +126,18 @@ def aggregate(problem, vals, lam, mu):
     return soft + al, dict(objective=soft, goals=goals, constraints=cons)
 
 
-def make_loss_and_grad(problem, axes, n, n_real=None):
+def make_loss_and_grad(problem, axes, n, n_real=None, mode="reverse"):
     """``f(x, plants, lam, mu) -> (loss, parts, grad, n_diverged)`` over ``n`` samples (jit it).
     With ``n_real < n`` the last ``n - n_real`` samples are padding (sharding over devices):
-    they are rolled out but left out of the risk aggregates, the gradient and the count."""
+    they are rolled out but left out of the risk aggregates, the gradient and the count.
+
+    ``mode``: "reverse" (one backward pass, ``jax.vjp``) or "forward" (the per-sample
+    Jacobian ∇_x J_i by ``jax.jvp`` along the p basis directions of x, batched: p tangents
+    ride through one forward pass; cheaper than reverse mode where p is small and the pass is
+    launch- or overhead-bound, as at tuning batch sizes)."""
     n_real = n if n_real is None else n_real
+    if mode not in ("reverse", "forward"):
+        raise ValueError(f"mode must be 'reverse' or 'forward', got {mode!r}")
 
     def f(x, plants, lam, mu):
         plants, in_axes = fold_nominal(problem, plants, axes)
@@ -139,12 +147,25 @@ def make_loss_and_grad(problem, axes, n, n_real=None):
             per = lambda xs: jax.vmap(lambda xi, p: sample_values_raw(problem, xi, p),  # noqa: E731
                                       in_axes=(0, in_axes))(xs, plants)
         xs = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), x)
-        (vals, peak), vjp = jax.vjp(per, xs)
+        if mode == "reverse":
+            (vals, peak), vjp = jax.vjp(per, xs)
+        else:  # tangents e_j broadcast over the samples: jac[j] = d(vals)/d x_j per sample
+            flat, unravel = ravel_pytree(x)
+            basis = jnp.eye(flat.size, dtype=flat.dtype)
+
+            def along(e):
+                t = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), unravel(e))
+                return jax.jvp(per, (xs,), (t,))
+
+            (vals, peak), (jac, _) = jax.vmap(along, out_axes=(None, 0))(basis)
         clean, bad = sanitize(problem, vals, peak)
         real = jnp.arange(n) < n_real
         (loss, parts), cot = jax.value_and_grad(lambda v: aggregate(problem, v[:n_real], lam, mu), has_aux=True)(clean)
         cot = jnp.where(bad[:, None] | ~real[:, None], 0.0, cot)
-        rows = vjp((cot, jnp.zeros_like(peak)))[0]
+        if mode == "reverse":
+            rows = vjp((cot, jnp.zeros_like(peak)))[0]
+        else:  # rows[i] = Σ_k cot[i, k] ∇_x J_ik, shaped like x per sample
+            rows = jax.vmap(unravel)(jnp.einsum("jik,ik->ij", jac, cot))
         ok = jnp.ones((n,), bool)
         for r in jax.tree.leaves(rows):
             ok = ok & jnp.all(jnp.isfinite(r.reshape(n, -1)), axis=1)

@@ -117,6 +117,42 @@ def _compiled_loss_and_grad(problem, axes, n, n_real=None):
     return hit[1]
 
 
+FORWARD_MODE_MAX_PARAMS = 16
+"""``gradient="auto"`` takes forward mode on an accelerator when at most this many scalars are
+tuned (there a pass is launch-bound at tuning batch sizes, so p tangents cost little more
+than one rollout); reverse mode on a CPU, where the tangents' arithmetic is paid in full."""
+
+
+def gradient_mode(gradient: str, n_params: int, platform: str | None = None) -> str:
+    """The differentiation mode ``tune`` uses: "reverse" or "forward" (see
+    :data:`FORWARD_MODE_MAX_PARAMS` for "auto")."""
+    if gradient not in ("auto", "reverse", "forward"):
+        raise ValueError(f"gradient must be 'auto', 'reverse' or 'forward', got {gradient!r}")
+    if gradient != "auto":
+        return gradient
+    platform = platform or jax.default_backend()
+    return "forward" if platform != "cpu" and n_params <= FORWARD_MODE_MAX_PARAMS else "reverse"
+
+
+def _compiled_iteration(problem, axes, n, n_real=None, mode="reverse"):
+    """jit of one iteration's evaluation: ``(loss, parts, grad, n_diverged, |grad|, gains
+    leaves)``, the monitored numbers computed on the device with the loss and its gradient, so
+    that an iteration costs one call and one transfer to the host (shared like
+    :func:`_compiled_loss_and_grad`)."""
+    key = ("iteration", id(problem), repr(axes), n, n_real, mode)
+    hit = _LG_CACHE.get(key)
+    if hit is None or hit[0] is not problem:
+        lg = make_loss_and_grad(problem, axes, n, n_real, mode=mode)
+
+        def iteration(x, plants, lam, mu):
+            loss, parts, grad, nbad = lg(x, plants, lam, mu)
+            gains = jax.tree.leaves(_params.to_gains(problem.free, problem.gains, x))
+            return loss, parts, grad, nbad, _norm(grad), gains
+        hit = (problem, jax.jit(iteration))
+        _LG_CACHE[key] = hit
+    return hit[1]
+
+
 def _compile_cached(problem, fn, args):
     """AOT-compiled ``fn`` for these argument shapes, kept with the problem's entry."""
     sig = repr(jax.tree.map(lambda a: (jnp.shape(a), jnp.result_type(a)), args))
@@ -164,7 +200,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
          x64: bool | None = None, resample: bool = False, patience: int | None = None, tol: float = 1e-6,
          checkpoint_dir=None, checkpoint_every: int | None = None, resume: bool = True,
          progress: bool = False, mu: float = 10.0, al_every: int = 20, max_increase: float = 10.0,
-         min_lr: float | None = None, evaluate: bool = False, devices=None):
+         min_lr: float | None = None, evaluate: bool = False, devices=None, gradient: str = "auto"):
     """Tune ``problem.gains``; returns a :class:`tuning.Result` (see the module docstring).
 
     Args:
@@ -182,6 +218,9 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
       devices: split the sample axis over these devices (None: every local device; an int k:
         the first k; :meth:`Problem.placed_samples`): same loss and gradient as one device up
         to float reassociation, any sample count (padded, the padding masked out).
+      gradient: "reverse" (backward pass), "forward" (p tangents through one forward pass;
+        :func:`tuning.objective.make_loss_and_grad`) or "auto" (:func:`gradient_mode`): the
+        same gradient to rounding, at different cost.
     """
     from tuning.result import Result, versions
 
@@ -200,7 +239,8 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
     min_lr = lr * 1e-6 if min_lr is None else min_lr
     opt, opt_name = _optimizer(optimizer, lr, clip)
     plants, axes, n, n_real = problem.placed_samples("train", devices)
-    lg = _compiled_loss_and_grad(problem, axes, n, n_real)
+    mode = gradient_mode(gradient, _params.count(problem.free, problem.gains))
+    lg = _compiled_iteration(problem, axes, n, n_real, mode)
     loss_only = make_loss(problem, axes, n_real)
     n_tasks = len(problem.tasks)
     nc = len(problem.constraints)
@@ -246,15 +286,14 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                 key = jax.random.fold_in(jax.random.key(problem.key_train), k)
                 plants = problem.placed_samples("train", devices, key=key)[0]
             x = st["x"]
-            loss, parts, grad, nbad = lg_c(x, plants, st["lam"], mu)
+            loss, parts, grad, nbad, gnorm, gains = lg_c(x, plants, st["lam"], mu)
+            loss_f, parts_h, gnorm, nbad, gains = jax.device_get((loss, parts, gnorm, nbad, gains))  # one transfer
             if step_c is None:
                 tc = time.perf_counter()
                 step_c = step.lower(x, st["opt"], loss, grad, plants, st["lam"]).compile()
                 compile_s += time.perf_counter() - tc
             st["rollouts"] += n_real * n_tasks
-            loss_f = float(loss)
-            gnorm = float(_norm(grad))
-            nbad = int(nbad)
+            loss_f, gnorm, nbad = float(loss_f), float(gnorm), int(nbad)
             finite = bool(np.isfinite(loss_f) and np.isfinite(gnorm))
             if st["nbad0"] is None:
                 if not finite:
@@ -269,9 +308,9 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                 reason = f"loss {loss_f:.4g} > {max_increase} x best {st['best']:.4g}"
             accepted = reason is None
             st["history"].append(dict(
-                iteration=k, loss=loss_f, objective=float(parts["objective"]), goals=_floats(parts["goals"]),
-                constraints=_floats(parts["constraints"]), grad_norm=gnorm, lr=st["lr"], accepted=accepted,
-                n_diverged=nbad, gains=_gains_lists(_params.to_gains(problem.free, problem.gains, x)),
+                iteration=k, loss=loss_f, objective=float(parts_h["objective"]), goals=_floats(parts_h["goals"]),
+                constraints=_floats(parts_h["constraints"]), grad_norm=gnorm, lr=st["lr"], accepted=accepted,
+                n_diverged=nbad, gains=_gains_lists(gains),
                 rollouts=st["rollouts"], wall=time.perf_counter() - t_start - compile_s))
             if not accepted:
                 st["lr"] = st["lr"] / 2.0
@@ -299,7 +338,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                                           f"improvement {tol:g})")
                     st["done"] = True
                 if nc and (k + 1) % al_every == 0:
-                    c = jnp.asarray([parts["constraints"][cn.name] + cn.backoff for cn in problem.constraints])
+                    c = jnp.asarray([parts_h["constraints"][cn.name] + cn.backoff for cn in problem.constraints])
                     st["lam"] = jax.nn.relu(st["lam"] + mu * c)
                     st["best"] = np.inf  # the loss changed with λ
                 if not st["done"]:
@@ -332,7 +371,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
         problem=problem.describe(), gains_initial=problem.gains, gains=tuned, history=st["history"],
         messages=list(st["messages"]), multipliers=np.asarray(st["lam"]).tolist(),
         solver=dict(optimizer=opt_name, iters=iters, iterations_run=st["it"], lr=lr, clip=clip,
-                    resample=resample, mu=mu, al_every=al_every, rollouts=st["rollouts"],
+                    resample=resample, mu=mu, al_every=al_every, rollouts=st["rollouts"], gradient=mode,
                     selected_iteration=selected,
                     wall_s=st["wall"], compile_s=compile_s,
                     devices=len(_resolve_devices(devices)) if axes is not None else 1),
