@@ -28,7 +28,12 @@ convergence.png (loss against rollouts and against wall time), summary.md (also 
 summary.json.  ``--quick``: 4 training / 16 held-out plants, 50 steps of 10 ms, 60 Adam
 iterations.  The full run takes a few minutes on 2 contended CPU cores.
 
-Usage: python experiments/gradient_vs_gradient_free.py [--out DIR] [--quick] [--iters N]
+``--problem default-pid`` / ``default-computed-torque``: instead, the default ``robjax-tune``
+job's problem of that controller (``tuning/configs/default.toml``: RX-60, 16 training / 64
+held-out plants, 300 RK4 steps of 5 ms, CVaR_0.9 of the RMS error + 1e-6 CVaR_0.9 of the
+effort), same methods and budget rule; written to OUT-default-pid etc.
+
+Usage: python experiments/gradient_vs_gradient_free.py [--out DIR] [--quick] [--iters N] [--problem P]
 """
 from __future__ import annotations
 
@@ -68,7 +73,14 @@ COLORS = {"adam": "tab:red", "lbfgs": "tab:purple", "cma-es": "tab:blue", "rando
 # ----------------------------------------------------------------------------- the problem
 
 
+PROBLEMS = ("rx60-pid-effort", "default-pid", "default-computed-torque")
+TITLES = {"rx60-pid-effort": "RX-60 PID", "default-pid": "default robjax-tune job, PID",
+          "default-computed-torque": "default robjax-tune job, computed torque"}
+
+
 def problem(cfg):
+    if cfg.get("problem", PROBLEMS[0]) != PROBLEMS[0]:
+        return default_job_problem(cfg["problem"].removeprefix("default-").replace("-", "_"))
     arm = plants.rx60()
     n = arm.dof
     q0 = jnp.zeros(n).at[1].set(-0.3)
@@ -81,6 +93,14 @@ def problem(cfg):
                 n_heldout=cfg["n_heldout"], key_train=0, key_heldout=1, risk=risk.cvar(0.9),
                 divergence_bound=5.0, name="rx60_pid",
                 goals=[goals.tracking("rms"), goals.effort(weight=EFFORT_WEIGHT)])
+
+
+def default_job_problem(controller):
+    """The default robjax-tune job's problem of ``controller`` (tuning.cli.build_problem)."""
+    from tuning import cli
+    from tuning.config import load_tune_config
+
+    return cli.build_problem(load_tune_config(None, {}), controller)
 
 
 def train_scorer(prob):
@@ -189,8 +209,12 @@ def run(cfg, log=print):
             else None)
         rr, rc = table[m]["rollouts_to_cma"], table["cma-es"]["rollouts_to_cma"]
         table[m]["speedup_vs_cma_rollouts"] = rc / rr if rr else None
-    summary = dict(settings=dict(cfg, effort_weight=EFFORT_WEIGHT, popsize=POP, n_free=n_free, budget=budget,
-                                 dt=prob.dt, plant="rx60", law="PID"),
+    weights = {g.name: g.weight for g in prob.goals}
+    summary = dict(settings=dict(cfg, effort_weight=weights.get("effort", EFFORT_WEIGHT), popsize=POP, n_free=n_free,
+                                 budget=budget, dt=prob.dt, plant="rx60", law=type(prob.law).__name__,
+                                 n_train=prob.n_train, n_heldout=prob.n_heldout, steps=prob.steps,
+                                 title=TITLES[cfg.get("problem", PROBLEMS[0])],
+                                 risk_alpha=getattr(prob.risk, "alpha", None)),
                    design_train=design, design_heldout=design_held, target_cma_final_train=target,
                    methods=table, curves=curves, wall_s_total=time.perf_counter() - t_all,
                    tuned_gains={m: {f: np.round(np.asarray(v), 4).tolist() for f, v in r.gains._asdict().items()}
@@ -217,8 +241,9 @@ def targets(s) -> dict:
 def markdown(s) -> str:
     st = s["settings"]
     f = lambda x, p=".3g": "not reached" if x is None else format(x, p)  # noqa: E731
-    L = [f"# Gradient vs gradient-free tuning: RX-60 PID, {st['n_free']} gains, budget {st['budget']} rollouts", "",
-         f"Loss: CVaR_0.9 over {st['n_train']} training plants of the RMS error (rad) + {st['effort_weight']:g} "
+    L = [f"# Gradient vs gradient-free tuning: {st.get('title', 'RX-60 PID')}, {st['n_free']} gains, "
+         f"budget {st['budget']} rollouts", "",
+         f"Loss: CVaR_{st.get('risk_alpha') or 0.9:g} over {st['n_train']} training plants of the RMS error (rad) + {st['effort_weight']:g} "
          f"CVaR_0.9 of the effort ∫‖τ‖²dt (N² m² s); baselines' population {st['popsize']}; {st['steps']} steps of {st['dt'] * 1e3:g} ms. Every incumbent is rescored "
          f"on the same training plants (same loss for every method) and on {st['n_heldout']} held-out plants. "
          f"Design: training loss {s['design_train']:.4g}, held-out {s['design_heldout']:.4g}. Target: CMA-ES's final "
@@ -277,9 +302,9 @@ def figure(s, path):
     axes[1].set_title("loss against wall time")
     axes[1].legend(fontsize=8, loc="upper right")
     st = s["settings"]
-    fig.suptitle(f"RX-60 PID ({st['n_free']} gains), {st['n_train']} training plants: gradient vs gradient-free, "
+    fig.suptitle(f"{st.get('title', 'RX-60 PID')} ({st['n_free']} gains), {st['n_train']} training plants: gradient vs gradient-free, "
                  f"same loss, same budget ({st['budget']} rollouts)\nloss = CVaR₀.₉ RMS error (rad) + "
-                 f"{EFFORT_WEIGHT:g} CVaR₀.₉ effort ∫‖τ‖²dt (N² m² s) over the training plants", fontsize=10)
+                 f"{st['effort_weight']:g} CVaR₀.₉ effort ∫‖τ‖²dt (N² m² s) over the training plants", fontsize=10)
     fig.tight_layout()
     save_fig(fig, path)
 
@@ -299,10 +324,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--iters", type=int, default=None, help="Adam iterations (sets the budget)")
-    ap.add_argument("--out", default=OUT)
+    ap.add_argument("--out", default=None, help=f"default {OUT}[-PROBLEM]")
+    ap.add_argument("--problem", choices=PROBLEMS, default=PROBLEMS[0])
     ap.add_argument("--report-only", action="store_true",
                     help="rewrite summary.md and convergence.png from OUT/summary.json (no tuning)")
     a = ap.parse_args(argv)
+    a.out = a.out or (OUT if a.problem == PROBLEMS[0] else f"{OUT}-{a.problem}")
     if a.report_only:
         with open(os.path.join(a.out, "summary.json")) as f:
             s = json.load(f)
@@ -312,6 +339,7 @@ def main(argv=None):
     if a.iters is not None:
         cfg["iters"] = a.iters
     cfg["quick"] = a.quick
+    cfg["problem"] = a.problem
     os.makedirs(a.out, exist_ok=True)
     return report(run(cfg, log=lambda m: print(m, flush=True)), a.out)
 

@@ -462,16 +462,24 @@ def measure_tuning_gradient(controller: str, repeats: int) -> dict:
     plants, axes, n, n_real = prob.placed_samples("train", 1)
     x = _params.init_params(prob.free, prob.gains)
     lam = jnp.zeros(len(prob.constraints))
-    fwd, fwd_first = _timeit(jax.jit(make_loss(prob, axes, n_real)), x, plants, lam, 1.0, repeats=repeats)
-    rev, rev_first = _timeit(jax.jit(make_loss_and_grad(prob, axes, n, n_real)), x, plants, lam, 1.0, repeats=repeats)
-    fm, fm_first = _timeit(jax.jit(make_loss_and_grad(prob, axes, n, n_real, mode="forward")), x, plants, lam, 1.0,
-                           repeats=repeats)
+    args = (x, plants, lam, 1.0)
+    out = {}
+    for key, fn in (("forward", make_loss(prob, axes, n_real)), ("reverse", make_loss_and_grad(prob, axes, n, n_real)),
+                    ("forward_mode", make_loss_and_grad(prob, axes, n, n_real, mode="forward"))):
+        t0 = time.perf_counter()
+        compiled = jax.jit(fn).lower(*args).compile()
+        compile_s = time.perf_counter() - t0
+        best, first = _timeit(compiled, *args, repeats=repeats)
+        out[key] = (best, compile_s + first, launch_count(compiled.as_text())["launches"])
+    (fwd, fwd_first, fwd_n), (rev, rev_first, rev_n), (fm, fm_first, fm_n) = out["forward"], out["reverse"], out["forward_mode"]
     p = _params.count(prob.free, prob.gains)
     return dict(robot=f"{cfg['plant']} {controller} (robjax-tune default)", batch=n, steps=prob.steps,
                 n_params=p, forward_s=fwd, reverse_s=rev, forward_mode_s=fm,
                 reverse_over_forward=rev / fwd, forward_mode_over_forward=fm / fwd,
                 tuner_mode=gradient_mode("auto", p), forward_first_call_s=fwd_first,
-                reverse_first_call_s=rev_first, forward_mode_first_call_s=fm_first)
+                reverse_first_call_s=rev_first, forward_mode_first_call_s=fm_first,
+                launches=dict(forward=fwd_n, reverse=rev_n, forward_mode=fm_n),
+                launches_reverse_over_forward=rev_n / max(fwd_n, 1))
 
 
 def measure_compile(robot, B, steps, fast=True):
@@ -717,13 +725,15 @@ def markdown(res: dict) -> str:
                 lines.append(f"| {k} B={h['batch']} T={h['steps']} | {h['env_steps_per_s']:.3g} |")
         elif v is not None:
             lines.append(f"| {k} | {v:.3g} |")
-    lines += ["", "## Gradients", "", "| robot | batch | steps | forward s | reverse s | rev/fwd | fwd-mode s | fwd-mode/fwd |",
-              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines += ["", "## Gradients", "", "Kernels launched per call (compiled HLO, loops multiplied out; `launch_count`) "
+              "where measured: forward / reverse / forward mode.", "",
+              "| robot | batch | steps | forward s | reverse s | rev/fwd | fwd-mode s | fwd-mode/fwd | launches |",
+              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for g in res["gradients"]:
         fm = (f"{g['forward_mode_s']:.3g} | {g['forward_mode_over_forward']:.2f}" if "forward_mode_s" in g
               else f"n/a ({g['n_params']} gains) | n/a")
         lines.append(f"| {g['robot']} | {g['batch']} | {g['steps']} | {g['forward_s']:.3g} | {g['reverse_s']:.3g} | "
-                     f"{g['reverse_over_forward']:.2f} | {fm} |")
+                     f"{g['reverse_over_forward']:.2f} | {fm} | {_launches(g)} |")
     lines += ["", "## Compile (first call of rollout + gradient)", "", "| robot | path | first call s | lower+compile s |",
               "| --- | --- | ---: | ---: |"]
     for c in res["compile"]:
@@ -771,6 +781,51 @@ def loop_body_kernels(compiled_text: str) -> list[str]:
         if len(lines) > len(best):
             best = lines
     return best
+
+
+def _launches(g: dict) -> str:
+    n = g.get("launches")
+    return "" if not n else f"{n['forward']} / {n['reverse']} / {n['forward_mode']}"
+
+
+def launch_count(compiled_text: str) -> dict:
+    """Kernels one call of a compiled module launches: the fusions, custom calls and copies of
+    its entry, plus every ``while`` body's (and condition's) kernels times the loop's known
+    trip count, nested loops multiplied out.  ``loops``: one row per while loop (body kernels,
+    trip count, the condition's kernels, kernels it launches in all), the outermost first.  Where launches bound the
+    run time (small batches on a GPU), time ~ launches x the cost of one."""
+    import re
+
+    comps, order = {}, []
+    for comp in re.split(r"\n(?=\S)", compiled_text):
+        head = comp.split("\n", 1)[0]
+        m = re.match(r"(ENTRY )?%?([\w.\-]+) ", head)
+        if not m or not head.rstrip().endswith("{"):
+            continue
+        body = comp.split("\n")[1:]
+        kernels = sum(bool(re.search(r"= [^=]*? (fusion|custom-call|copy)\(", ln)) for ln in body)
+        whiles = [(w.group(1), w.group(2), int(t.group(1)) if (t := re.search(r"known_trip_count[^0-9]*(\d+)", ln)) else None)
+                  for ln in body if (w := re.search(r"condition=%?([\w.\-]+), body=%?([\w.\-]+)", ln))]
+        comps[m.group(2)] = (kernels, whiles)
+        if m.group(1):
+            order.insert(0, m.group(2))
+    loops = []
+
+    def total(name, depth):
+        kernels, whiles = comps.get(name, (0, []))
+        n = kernels
+        for cond, body, trip in whiles:
+            trips = trip if trip is not None else 1
+            inner = total(body, depth + 1)
+            n_loop = trips * inner + (trips + 1) * comps.get(cond, (0, []))[0]
+            loops.append(dict(depth=depth, body_kernels=comps.get(body, (0, []))[0], trip_count=trip,
+                              kernels_per_iteration=inner, condition_kernels=comps.get(cond, (0, []))[0],
+                              launches=n_loop))
+            n += n_loop
+        return n
+
+    n = total(order[0], 0) if order else 0
+    return dict(launches=n, loops=sorted(loops, key=lambda r: r["depth"]))
 
 
 def kernels_per_step(compiled_text: str) -> dict:

@@ -24,3 +24,30 @@ def test_quick_bench_schema(tmp_path):
     for r in res["ratios"]:
         assert r["value"] is not None and math.isfinite(r["value"]) and r["value"] > 0, r
     assert "| ratio | value | target | met |" in (tmp_path / "bench_t.md").read_text()
+
+
+def test_launch_count_multiplies_loop_bodies_by_trip_counts():
+    """bench.launch_count: a scan's body kernels count once per iteration, nested loops
+    multiply out, so doubling a horizon adds exactly T x (kernels per iteration)."""
+    import jax
+    import jax.numpy as jnp
+
+    from robjax import bench
+
+    def rollout(T, inner):
+        def step(c, _):
+            c = jax.lax.scan(lambda a, _: (jnp.sin(a) * 1.5 + jnp.cos(a), None), c, None, length=inner)[0]
+            return jnp.tanh(c) + c[::-1], jnp.sum(c)
+        return jax.jit(lambda x: jax.lax.scan(step, x, None, length=T))
+
+    x = jnp.linspace(0.0, 1.0, 64)
+    counts = {}
+    for T, inner in ((10, 3), (20, 3), (10, 6)):
+        r = bench.launch_count(rollout(T, inner).lower(x).compile().as_text())
+        counts[T, inner] = r
+        outer = [lp for lp in r["loops"] if lp["depth"] == 0]
+        assert len(outer) == 1 and outer[0]["trip_count"] == T
+    row = counts[10, 3]["loops"][0]
+    per = row["kernels_per_iteration"] + row["condition_kernels"]
+    assert row["kernels_per_iteration"] >= 2 and counts[20, 3]["launches"] - counts[10, 3]["launches"] == 10 * per
+    assert counts[10, 6]["launches"] > counts[10, 3]["launches"]  # the inner loop multiplies out

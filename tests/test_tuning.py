@@ -115,10 +115,11 @@ def test_nominal_returns_to_known_design():
     res = tuning.tune(prob, optimizer="lbfgs", iters=40, patience=3, tol=1e-12)
     np.testing.assert_allclose(res.gains.kp, design.kp, rtol=1e-4)
     np.testing.assert_allclose(res.gains.kd, design.kd, rtol=1e-4)
-    # rollouts count every line-search evaluation: at least one per step beyond the gradient's
+    # every line-search trial is an iteration (one loss and gradient, one rollout here): no
+    # hidden evaluations; the trials the Armijo test refused are in the history too
     roll = [h["rollouts"] for h in res.history]
-    assert roll[0] == 1 and all(b >= a + 2 for a, b in zip(roll, roll[1:]))
-    assert res.solver["rollouts"] >= 2 * res.solver["iterations_run"] - 1
+    assert roll == list(range(1, len(roll) + 1)) and res.solver["rollouts"] == res.solver["iterations_run"]
+    assert res.solver["iterations_run"] < 40  # stopped on the plateau, not the budget
 
 
 # ----------------------------------------------------------------------------- gradients

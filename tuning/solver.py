@@ -2,12 +2,14 @@
 
 Each iteration evaluates (L, ∇L) at x_k on the training samples (common random numbers, or
 fresh samples per iteration with ``resample=True``), then takes x_{k+1} = x_k + optax
-update (Adam by default, gradient clipped to a global norm ``clip``; or L-BFGS with a
-backtracking line search).  A step whose loss or gradient is non-finite, that makes more
+update (Adam by default, gradient clipped to a global norm ``clip``; or L-BFGS,
+:mod:`tuning.lbfgs`, whose backtracking trials are iterations: an iteration is then one
+loss-and-gradient evaluation, an accepted trial's gradient the next step's).  A step whose loss or gradient is non-finite, that makes more
 training samples diverge than at the start, or whose loss grows beyond ``max_increase``
 times the best so far is *rejected*: x and the optimiser state go back to the last
-accepted point and the learning rate is halved (recorded in the history and messages), so
-the returned gains are always finite.  Hard constraints C_c <= 0 are met by the augmented
+accepted point and the learning rate is halved (recorded in the history and messages; for
+L-BFGS the trial is refused and the step from the last base point halved), so the returned
+gains are always finite.  Hard constraints C_c <= 0 are met by the augmented
 Lagrangian: every ``al_every`` iterations λ_c ← max(0, λ_c + μ (C_c + b_c)) (Hestenes–Powell;
 b_c the constraint's ``backoff``, a margin inside the bound).
 With hard constraints the returned gains are the accepted iterate of least soft objective
@@ -32,8 +34,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from tuning import lbfgs as _lbfgs
 from tuning import params as _params
-from tuning.objective import make_loss_and_grad, make_loss
+from tuning.objective import make_loss_and_grad
 from tuning.problem import resolve_devices as _resolve_devices
 
 CHECKPOINT = "tune_state.pkl"
@@ -47,8 +50,7 @@ def _optimizer(optimizer, lr, clip):
             return optax.chain(*parts, optax.adam(learning_rate))
         return optax.inject_hyperparams(make)(learning_rate=lr), "adam"
     if optimizer == "lbfgs":
-        ls = optax.scale_by_backtracking_linesearch(max_backtracking_steps=20)
-        return optax.lbfgs(learning_rate=None, linesearch=ls), "lbfgs"
+        return _lbfgs, "lbfgs"
     if isinstance(optimizer, optax.GradientTransformation):
         return optimizer, "custom"
     raise ValueError(f"optimizer must be 'adam', 'lbfgs' or an optax.GradientTransformation, got {optimizer!r}")
@@ -241,15 +243,12 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
     plants, axes, n, n_real = problem.placed_samples("train", devices)
     mode = gradient_mode(gradient, _params.count(problem.free, problem.gains))
     lg = _compiled_iteration(problem, axes, n, n_real, mode)
-    loss_only = make_loss(problem, axes, n_real)
     n_tasks = len(problem.tasks)
     nc = len(problem.constraints)
 
     if opt_name == "lbfgs":
         def _step(x, s, loss, grad, plants, lam):
-            vf = lambda z: loss_only(z, plants, lam, mu)[0]  # noqa: E731
-            u, s = opt.update(grad, s, x, value=loss, grad=grad, value_fn=vf)
-            return optax.apply_updates(x, u), s
+            return _lbfgs.step(s, x, loss, grad)
     else:
         def _step(x, s, loss, grad, plants, lam):
             u, s = opt.update(grad, s, x)
@@ -312,7 +311,10 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                 constraints=_floats(parts_h["constraints"]), grad_norm=gnorm, lr=st["lr"], accepted=accepted,
                 n_diverged=nbad, gains=_gains_lists(gains),
                 rollouts=st["rollouts"], wall=time.perf_counter() - t_start - compile_s))
-            if not accepted:
+            if not accepted and opt_name == "lbfgs":  # a refused trial: backtrack from the base point
+                st["messages"].append(f"iteration {k}: trial refused ({reason}); step halved")
+                st["x"], st["opt"] = step_c(x, st["opt"], jnp.full_like(loss, jnp.inf), grad, plants, st["lam"])
+            elif not accepted:
                 st["lr"] = st["lr"] / 2.0
                 st["messages"].append(f"iteration {k}: step rejected ({reason}); "
                                       f"learning rate halved to {st['lr']:.3g}")
@@ -320,7 +322,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                     st["x"], st["opt"] = x0, opt.init(x0)
                 else:
                     st["x"], st["opt"] = st["acc"]
-                st["opt"] = _set_lr(st["opt"], st["lr"]) if opt_name != "lbfgs" else opt.init(st["x"])
+                st["opt"] = _set_lr(st["opt"], st["lr"])
                 if st["lr"] < min_lr:
                     st["messages"].append(f"stopped: learning rate below {min_lr:.3g} after repeated rejections")
                     st["done"] = True
@@ -332,7 +334,11 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                 improved = loss_f < st["best"] - tol * abs(st["best"]) if np.isfinite(st["best"]) else True
                 if loss_f < st["best"]:
                     st["best"], st["best_x"] = loss_f, x
-                st["stale"] = 0 if improved else st["stale"] + 1
+                taken = True  # L-BFGS: a backtracking trial is no plateau
+                if opt_name == "lbfgs" and not st["done"]:
+                    st["x"], st["opt"] = step_c(x, st["opt"], loss, grad, plants, st["lam"])
+                    taken = bool(st["opt"].accepted | st["opt"].stalled)
+                st["stale"] = 0 if improved else st["stale"] + int(taken)
                 if patience is not None and st["stale"] >= patience:
                     st["messages"].append(f"stopped: plateau ({patience} iterations without relative "
                                           f"improvement {tol:g})")
@@ -341,7 +347,9 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                     c = jnp.asarray([parts_h["constraints"][cn.name] + cn.backoff for cn in problem.constraints])
                     st["lam"] = jax.nn.relu(st["lam"] + mu * c)
                     st["best"] = np.inf  # the loss changed with λ
-                if not st["done"]:
+                    if opt_name == "lbfgs":  # a new loss: start again from this point
+                        st["x"], st["opt"] = x, opt.init(x)
+                if not st["done"] and opt_name != "lbfgs":
                     st["x"], st["opt"] = step_c(x, st["opt"], loss, grad, plants, st["lam"])
                     st["rollouts"] += n_real * n_tasks * _linesearch_evaluations(st["opt"])
             st["it"] = k + 1

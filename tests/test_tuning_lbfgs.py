@@ -1,0 +1,69 @@
+"""tuning.lbfgs: the evaluation-per-trial L-BFGS reaches the Rosenbrock minimum, keeps Armijo's
+sufficient decrease on every accepted trial, halves the step on a refused one (also one the
+caller marks with inf), and flags a trial within rounding of the base as stalled."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from tuning import lbfgs
+
+
+def rosenbrock(x):
+    a, b = x
+    return (1.0 - a) ** 2 + 100.0 * (b - a * a) ** 2
+
+
+def _run(f, x0, n):
+    step = jax.jit(lbfgs.step)
+    vg = jax.jit(jax.value_and_grad(f))
+    x, st = x0, lbfgs.init(x0)
+    rows = []
+    for _ in range(n):
+        v, g = vg(x)
+        base = float(st.loss)
+        slope = float(jnp.vdot(st.grad, st.direction))
+        t = float(st.t)
+        x, st = step(st, x, v, g)
+        rows.append((float(v), base, slope, t, bool(st.accepted), bool(st.stalled)))
+    return x, st, rows
+
+
+def test_reaches_rosenbrock_minimum_with_armijo_steps():
+    x, st, rows = _run(rosenbrock, jnp.array([-1.2, 1.0]), 80)
+    np.testing.assert_allclose(st.x, [1.0, 1.0], atol=1e-8)
+    accepted = [r for r in rows[1:] if r[4]]
+    assert len(accepted) > 10
+    for v, base, slope, t, _, _ in accepted:  # L(x_t) <= L_b + c1 t g_b' d
+        assert v <= base + lbfgs.ARMIJO_C1 * t * slope + 1e-15
+    # far fewer evaluations than gradient descent needs (thousands)
+    first = next(i for i, r in enumerate(rows) if r[0] < 1e-10)
+    assert first < 100
+
+
+def test_refused_trial_halves_the_step_and_keeps_the_base():
+    f = lambda x: jnp.sum((x - 3.0) ** 2)  # noqa: E731
+    x0 = jnp.zeros(3)
+    st = lbfgs.init(x0)
+    v, g = jax.value_and_grad(f)(x0)
+    trial, st = lbfgs.step(st, x0, v, g)  # the first evaluation is the base
+    assert bool(st.accepted) and float(st.t) == 1.0
+    trial2, st2 = lbfgs.step(st, trial, jnp.inf, g)  # the caller refused the trial
+    assert not bool(st2.accepted) and float(st2.t) == 0.5
+    np.testing.assert_array_equal(st2.x, x0)
+    np.testing.assert_allclose(trial2, x0 + 0.5 * st.direction)
+    for _ in range(lbfgs.MAX_BACKTRACKS - 1):  # the 20th refusal: memory cleared, t back to 1
+        trial2, st2 = lbfgs.step(st2, trial2, jnp.inf, g)
+    assert float(st2.t) == 1.0 and int(st2.backtracks) == 0
+
+
+def test_refused_trial_within_rounding_is_stalled():
+    """A trial a rounding step from the base whose loss came out a rounding error higher:
+    refused and flagged stalled (the tuner counts it towards patience); a real step is not."""
+    x = jnp.array([1.0, 2.0])
+    st = lbfgs.init(x)._replace(x=x, loss=jnp.asarray(1.0), grad=jnp.array([1e-9, 0.0]),
+                                direction=jnp.array([-1e-17, 0.0]), started=jnp.asarray(True))
+    _, tiny = lbfgs.step(st, x + st.direction, jnp.asarray(1.0 + 2e-16), st.grad)
+    assert not bool(tiny.accepted) and bool(tiny.stalled)
+    st = st._replace(direction=jnp.array([-1e-3, 0.0]))
+    _, real = lbfgs.step(st, x + st.direction, jnp.asarray(1.5), st.grad)
+    assert not bool(real.accepted) and not bool(real.stalled)

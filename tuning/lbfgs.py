@@ -1,0 +1,103 @@
+"""L-BFGS whose line search spends no extra evaluations: every trial point is one of
+:func:`tuning.tune`'s loss-and-gradient evaluations, and the gradient of an accepted trial is
+the next step's gradient.
+
+From the base point x_b (loss L_b, gradient g_b) along the direction d = -H g_b (H the
+L-BFGS inverse-Hessian estimate: :func:`optax.scale_by_lbfgs`, memory 10, first step inside
+a unit ball), the trial x_t = x_b + t d (t = 1 first) is accepted when it meets Armijo's
+sufficient decrease (Nocedal & Wright, Numerical Optimization, eq. 3.4, c1 = 1e-4):
+
+    L(x_t) <= L_b + c1 t g_bᵀ d,
+
+and then becomes the base: the memory takes s = x_t - x_b, y = g_t - g_b and the next trial
+is x_t - H g_t.  Rejected (a larger loss, a non-finite one, or a step the tuner refused):
+t <- t / 2 from the same base.  After ``MAX_BACKTRACKS`` halvings, or when -H g is not a
+descent direction, the memory is cleared and the step restarts along the capped gradient.
+A refused trial within rounding of the base (``stalled``) means the base is a minimum to
+working precision: :func:`tuning.tune` counts it towards ``patience``.
+
+Compared with a line search inside the optimiser (optax's backtracking ``value_fn``), an
+iteration costs one loss-and-gradient instead of a loss-and-gradient plus at least one loss,
+and the tuner's safeguards (divergence count, NaN-safe per-sample gradient) see every trial.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+MEMORY = 10
+ARMIJO_C1 = 1e-4
+MAX_BACKTRACKS = 20
+
+_lbfgs = optax.scale_by_lbfgs(memory_size=MEMORY)
+
+
+class State(NamedTuple):
+    memory: Any          # optax.ScaleByLBFGSState at the base point
+    x: Any               # base point x_b (the last accepted trial)
+    loss: jax.Array      # L_b
+    grad: Any            # g_b
+    direction: Any       # d
+    t: jax.Array         # step length of the pending trial
+    backtracks: jax.Array
+    started: jax.Array   # False until the first evaluation is taken as the base
+    accepted: jax.Array  # whether the last evaluated trial was accepted
+    stalled: jax.Array   # it was refused but sat within rounding of the base (converged)
+
+
+def init(x) -> State:
+    zeros = jax.tree.map(jnp.zeros_like, x)
+    dtype = jnp.result_type(*jax.tree.leaves(x))
+    return State(memory=_lbfgs.init(x), x=x, loss=jnp.asarray(jnp.inf, dtype), grad=zeros, direction=zeros,
+                 t=jnp.asarray(1.0, dtype), backtracks=jnp.asarray(0), started=jnp.asarray(False),
+                 accepted=jnp.asarray(False), stalled=jnp.asarray(False))
+
+
+def _where(c, a, b):
+    return jax.tree.map(lambda u, v: jnp.where(c, u, v), a, b)
+
+
+def _direction(memory, x, grad):
+    """(d = -H g, memory updated with (x, g)); cleared memory (capped -g) when not descent."""
+    h, new = _lbfgs.update(grad, memory, x)
+    d = jax.tree.map(jnp.negative, h)
+    h0, fresh = _lbfgs.update(grad, _lbfgs.init(x), x)
+    descent = optax.tree.vdot(grad, d) < 0
+    return _where(descent, d, jax.tree.map(jnp.negative, h0)), _where(descent, new, fresh)
+
+
+def step(state: State, x, loss, grad):
+    """(next trial point, state) after evaluating (``loss``, ``grad``) at the trial ``x``
+    (module docstring).  ``loss`` = inf marks a trial the caller refused."""
+    slope = optax.tree.vdot(state.grad, state.direction)
+    armijo = jnp.isfinite(loss) & (loss <= state.loss + ARMIJO_C1 * state.t * slope)
+    take = ~state.started | armijo
+    eps = jnp.finfo(state.t.dtype).eps
+    size = jnp.maximum(1.0, jnp.max(jnp.stack([jnp.max(jnp.abs(v)) for v in jax.tree.leaves(state.x)])))
+    moved = jnp.max(jnp.stack([jnp.max(jnp.abs(state.t * v)) for v in jax.tree.leaves(state.direction)]))
+    stalled = ~take & (moved <= 16 * eps * size)
+    d_new, mem_new = _direction(state.memory, x, grad)
+    # rejected: halve t; after MAX_BACKTRACKS, clear the memory and restart along -g_b
+    give_up = ~take & (state.backtracks + 1 >= MAX_BACKTRACKS)
+    h0, fresh = _lbfgs.update(state.grad, _lbfgs.init(state.x), state.x)
+    d_back = _where(give_up, jax.tree.map(jnp.negative, h0), state.direction)
+    mem_back = _where(give_up, fresh, state.memory)
+    one = jnp.ones_like(state.t)
+    t_back = jnp.where(give_up, one, state.t / 2)
+    new = State(
+        memory=_where(take, mem_new, mem_back),
+        x=_where(take, x, state.x),
+        loss=jnp.where(take, loss, state.loss),
+        grad=_where(take, grad, state.grad),
+        direction=_where(take, d_new, d_back),
+        t=jnp.where(take, one, t_back),
+        backtracks=jnp.where(take | give_up, 0, state.backtracks + 1),
+        started=jnp.asarray(True),
+        accepted=take,
+        stalled=stalled,
+    )
+    trial = jax.tree.map(lambda b, v: b + new.t * v, new.x, new.direction)
+    return trial, new
