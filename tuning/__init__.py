@@ -5,8 +5,9 @@
 * :mod:`tuning.params` - free mask and transforms over a gains pytree (fixed / positive /
   box; shared / per-joint / full)
 * :mod:`tuning.goals` - the goal library; :mod:`tuning.risk` - aggregates over samples
-* :func:`tune` (:mod:`tuning.solver`) - optax Adam / L-BFGS, rejection of bad steps,
-  augmented Lagrangian, atomic checkpoints and bitwise resume
+* :func:`tune` (:mod:`tuning.solver`) - optax Adam / L-BFGS (:mod:`tuning.lbfgs`: one
+  loss-and-gradient per line-search trial), reverse- or forward-mode gradients, rejection of
+  bad steps, augmented Lagrangian, atomic checkpoints and bitwise resume
 * :func:`evaluate` (:mod:`tuning.evaluate`) - held-out verification against the design
 * :mod:`tuning.baselines` - CMA-ES, random search, Optuna under the same rollout budget
 * :class:`Result`, :func:`load` (:mod:`tuning.result`); :mod:`tuning.plots`
