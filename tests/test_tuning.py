@@ -241,6 +241,24 @@ def test_resume_is_bitwise_identical(small, tmp_path):
     assert not list(tmp_path.glob("*.tmp"))
 
 
+def test_lbfgs_backtracks_from_refused_trials_and_resumes_bitwise(small, tmp_path):
+    """L-BFGS's full steps diverge some training plants here: the tuner refuses those trials
+    (messages, accepted False) and the next trial halves the step from the same base, with no
+    learning-rate stop; the returned gains are the best evaluated point; a run interrupted and
+    resumed from its checkpoint (the L-BFGS memory included) gives bitwise the same history."""
+    res = tuning.tune(small, optimizer="lbfgs", iters=15)
+    refused = [h for h in res.history if not h["accepted"]]
+    assert refused and any("trial refused" in m for m in res.messages)
+    assert not any("learning rate below" in m for m in res.messages)
+    assert res.solver["iterations_run"] == 15
+    best = min(h["loss"] for h in res.history if h["accepted"])
+    assert best < 0.5 * res.history[0]["loss"]
+    assert res.history[res.solver["selected_iteration"]]["loss"] == best
+    tuning.tune(small, optimizer="lbfgs", iters=7, checkpoint_dir=tmp_path, checkpoint_every=7)
+    resumed = tuning.tune(small, optimizer="lbfgs", iters=15, checkpoint_dir=tmp_path, checkpoint_every=7)
+    assert [h["loss"] for h in resumed.history] == [h["loss"] for h in res.history]
+
+
 def test_destabilising_lr_ends_finite_with_message(small):
     res = tuning.tune(small, iters=12, lr=1e3, clip=None)
     assert all(np.all(np.isfinite(np.asarray(v))) for v in jax.tree.leaves(res.gains))

@@ -4,7 +4,8 @@ Each iteration evaluates (L, ∇L) at x_k on the training samples (common random
 fresh samples per iteration with ``resample=True``), then takes x_{k+1} = x_k + optax
 update (Adam by default, gradient clipped to a global norm ``clip``; or L-BFGS,
 :mod:`tuning.lbfgs`, whose backtracking trials are iterations: an iteration is then one
-loss-and-gradient evaluation, an accepted trial's gradient the next step's).  A step whose loss or gradient is non-finite, that makes more
+loss-and-gradient evaluation, an accepted trial's gradient the next step's).  A step whose
+loss or gradient is non-finite, that makes more
 training samples diverge than at the start, or whose loss grows beyond ``max_increase``
 times the best so far is *rejected*: x and the optimiser state go back to the last
 accepted point and the learning rate is halved (recorded in the history and messages; for
@@ -261,6 +262,9 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
     x0 = _params.init_params(problem.free, problem.gains)
     if path is not None and resume and os.path.exists(path):
         st = load_state(path)
+        if opt_name == "lbfgs" and not isinstance(st["opt"], _lbfgs.State):  # an earlier version's optax state
+            st["opt"] = opt.init(st["x"])
+            st["messages"].append("resumed: the checkpoint's L-BFGS state is an earlier version's; memory restarted")
     else:
         st = dict(it=0, x=x0, opt=opt.init(x0), acc=None, lr=float(lr), lam=jnp.zeros(nc), best=np.inf,
                   best_x=x0, stale=0, nbad0=None, history=[], messages=[], rollouts=0, done=False,
