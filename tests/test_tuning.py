@@ -125,7 +125,7 @@ def test_nominal_returns_to_known_design():
 # ----------------------------------------------------------------------------- gradients
 def test_gradient_matches_finite_differences(small):
     plants, axes, n = small.samples("train")
-    lg = _compiled_loss_and_grad(small, axes, n)  # the executable tune() reuses on `small`
+    lg = _compiled_loss_and_grad(small, axes, n)
     lo = jax.jit(make_loss(small, axes))
     x = params.init_params(small.free, small.gains)
     lam = jnp.zeros(0)

@@ -60,13 +60,19 @@ def _where(c, a, b):
     return jax.tree.map(lambda u, v: jnp.where(c, u, v), a, b)
 
 
+def _restart(x, grad):
+    """(d, memory) of a cleared memory at (x, g): d = -g capped to the unit ball."""
+    h, memory = _lbfgs.update(grad, _lbfgs.init(x), x)
+    return jax.tree.map(jnp.negative, h), memory
+
+
 def _direction(memory, x, grad):
-    """(d = -H g, memory updated with (x, g)); cleared memory (capped -g) when not descent."""
+    """(d = -H g, memory updated with (x, g)); the cleared memory's when -H g is not descent."""
     h, new = _lbfgs.update(grad, memory, x)
     d = jax.tree.map(jnp.negative, h)
-    h0, fresh = _lbfgs.update(grad, _lbfgs.init(x), x)
+    d0, fresh = _restart(x, grad)
     descent = optax.tree.vdot(grad, d) < 0
-    return _where(descent, d, jax.tree.map(jnp.negative, h0)), _where(descent, new, fresh)
+    return _where(descent, d, d0), _where(descent, new, fresh)
 
 
 def step(state: State, x, loss, grad):
@@ -76,14 +82,14 @@ def step(state: State, x, loss, grad):
     armijo = jnp.isfinite(loss) & (loss <= state.loss + ARMIJO_C1 * state.t * slope)
     take = ~state.started | armijo
     eps = jnp.finfo(state.t.dtype).eps
-    size = jnp.maximum(1.0, jnp.max(jnp.stack([jnp.max(jnp.abs(v)) for v in jax.tree.leaves(state.x)])))
-    moved = jnp.max(jnp.stack([jnp.max(jnp.abs(state.t * v)) for v in jax.tree.leaves(state.direction)]))
+    size = jnp.maximum(1.0, optax.tree.norm(state.x, ord=jnp.inf))
+    moved = state.t * optax.tree.norm(state.direction, ord=jnp.inf)
     stalled = ~take & (moved <= 16 * eps * size)
     d_new, mem_new = _direction(state.memory, x, grad)
     # rejected: halve t; after MAX_BACKTRACKS, clear the memory and restart along -g_b
     give_up = ~take & (state.backtracks + 1 >= MAX_BACKTRACKS)
-    h0, fresh = _lbfgs.update(state.grad, _lbfgs.init(state.x), state.x)
-    d_back = _where(give_up, jax.tree.map(jnp.negative, h0), state.direction)
+    d0, fresh = _restart(state.x, state.grad)
+    d_back = _where(give_up, d0, state.direction)
     mem_back = _where(give_up, fresh, state.memory)
     one = jnp.ones_like(state.t)
     t_back = jnp.where(give_up, one, state.t / 2)

@@ -109,15 +109,20 @@ def _gains_lists(gains):
 _LG_CACHE: dict = {}
 
 
-def _compiled_loss_and_grad(problem, axes, n, n_real=None):
-    """jit(make_loss_and_grad) shared by every ``tune`` call on the same problem object
-    (so a resumed run, or a second learning rate, reuses the compiled executable)."""
-    key = (id(problem), repr(axes), n, n_real)
+def _cached_jit(problem, key, build):
+    """jit(build()) kept per problem object and ``key`` (so a resumed run, or a second learning
+    rate, reuses the compiled executable)."""
+    key = (id(problem),) + key
     hit = _LG_CACHE.get(key)
     if hit is None or hit[0] is not problem:
-        hit = (problem, jax.jit(make_loss_and_grad(problem, axes, n, n_real)))
+        hit = (problem, jax.jit(build()))
         _LG_CACHE[key] = hit
     return hit[1]
+
+
+def _compiled_loss_and_grad(problem, axes, n, n_real=None):
+    """jit(make_loss_and_grad) shared by every call on the same problem object."""
+    return _cached_jit(problem, (repr(axes), n, n_real), lambda: make_loss_and_grad(problem, axes, n, n_real))
 
 
 FORWARD_MODE_MAX_PARAMS = 16
@@ -140,20 +145,16 @@ def gradient_mode(gradient: str, n_params: int, platform: str | None = None) -> 
 def _compiled_iteration(problem, axes, n, n_real=None, mode="reverse"):
     """jit of one iteration's evaluation: ``(loss, parts, grad, n_diverged, |grad|, gains
     leaves)``, the monitored numbers computed on the device with the loss and its gradient, so
-    that an iteration costs one call and one transfer to the host (shared like
-    :func:`_compiled_loss_and_grad`)."""
-    key = ("iteration", id(problem), repr(axes), n, n_real, mode)
-    hit = _LG_CACHE.get(key)
-    if hit is None or hit[0] is not problem:
+    that an iteration costs one call and one transfer to the host (:func:`_cached_jit`)."""
+    def build():
         lg = make_loss_and_grad(problem, axes, n, n_real, mode=mode)
 
         def iteration(x, plants, lam, mu):
             loss, parts, grad, nbad = lg(x, plants, lam, mu)
             gains = jax.tree.leaves(_params.to_gains(problem.free, problem.gains, x))
             return loss, parts, grad, nbad, _norm(grad), gains
-        hit = (problem, jax.jit(iteration))
-        _LG_CACHE[key] = hit
-    return hit[1]
+        return iteration
+    return _cached_jit(problem, ("iteration", repr(axes), n, n_real, mode), build)
 
 
 def _compile_cached(problem, fn, args):
