@@ -1,6 +1,7 @@
 """tuning.lbfgs: the evaluation-per-trial L-BFGS reaches the Rosenbrock minimum, keeps Armijo's
 sufficient decrease on every accepted trial, halves the step on a refused one (also one the
-caller marks with inf), and flags a trial within rounding of the base as stalled."""
+caller marks with inf), flags a trial within rounding of the base as stalled, takes a unit
+first step and caps the quasi-Newton step."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -67,3 +68,34 @@ def test_refused_trial_within_rounding_is_stalled():
     st = st._replace(direction=jnp.array([-1e-3, 0.0]))
     _, real = lbfgs.step(st, x + st.direction, jnp.asarray(1.5), st.grad)
     assert not bool(real.accepted) and not bool(real.stalled)
+
+
+def test_first_step_moves_the_largest_coordinate_by_one_whatever_the_loss_scale():
+    """An empty memory steps along -g / ||g||_inf: the same first trial for L and 1e-6 L."""
+    x0 = jnp.array([0.5, -1.0, 2.0])
+    f = lambda x: jnp.sum(jnp.array([1.0, 4.0, 0.5]) * (x - 3.0) ** 2)  # noqa: E731
+    trials = []
+    for scale in (1.0, 1e-6):
+        v, g = jax.value_and_grad(lambda x: scale * f(x))(x0)
+        trial, st = lbfgs.step(lbfgs.init(x0), x0, v, g)
+        trials.append(trial)
+        np.testing.assert_allclose(float(jnp.max(jnp.abs(trial - x0))), 1.0, rtol=1e-12)
+        np.testing.assert_allclose(trial - x0, -g / jnp.max(jnp.abs(g)), rtol=1e-12)
+    np.testing.assert_allclose(trials[0], trials[1], rtol=1e-12)
+    # a zero gradient: no step (not a NaN)
+    trial, _ = lbfgs.step(lbfgs.init(x0), x0, jnp.asarray(0.0), jnp.zeros(3))
+    np.testing.assert_array_equal(trial, x0)
+
+
+def test_quasi_newton_steps_are_capped_at_max_step():
+    """A nearly flat quadratic asks for a step of 1e4 from its curvature: the trial moves
+    MAX_STEP in the largest coordinate, along the same direction."""
+    f = lambda x: 1e-4 * jnp.sum((x - 1e4) ** 2)  # noqa: E731
+    vg = jax.value_and_grad(f)
+    x, st = jnp.zeros(2), lbfgs.init(jnp.zeros(2))
+    for _ in range(2):  # the unit first step, then the memory's s, y give H = 1 / (2e-4)
+        v, g = vg(x)
+        x, st = lbfgs.step(st, x, v, g)
+    step = x - st.x
+    np.testing.assert_allclose(float(jnp.max(jnp.abs(step))), lbfgs.MAX_STEP, rtol=1e-12)
+    np.testing.assert_allclose(step / jnp.linalg.norm(step), -g / jnp.linalg.norm(g), rtol=1e-9)

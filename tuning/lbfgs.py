@@ -3,8 +3,12 @@
 the next step's gradient.
 
 From the base point x_b (loss L_b, gradient g_b) along the direction d = -H g_b (H the
-L-BFGS inverse-Hessian estimate: :func:`optax.scale_by_lbfgs`, memory 10, first step inside
-a unit ball), the trial x_t = x_b + t d (t = 1 first) is accepted when it meets Armijo's
+L-BFGS inverse-Hessian estimate: :func:`optax.scale_by_lbfgs`, memory 10; with an empty
+memory, at the start and after a restart, d = -g_b / ||g_b||_inf, a step that moves the
+largest coordinate by 1, e.g. a factor e on a log-parametrised gain, whatever the loss's
+scale; every d capped to ||d||_inf <= ``MAX_STEP``, a factor e^2 on such a gain, so that
+an ill-conditioned memory's huge step does not cost a string of refused trials), the trial
+x_t = x_b + t d (t = 1 first) is accepted when it meets Armijo's
 sufficient decrease (Nocedal & Wright, Numerical Optimization, eq. 3.4, c1 = 1e-4):
 
     L(x_t) <= L_b + c1 t g_bᵀ d,
@@ -12,7 +16,7 @@ sufficient decrease (Nocedal & Wright, Numerical Optimization, eq. 3.4, c1 = 1e-
 and then becomes the base: the memory takes s = x_t - x_b, y = g_t - g_b and the next trial
 is x_t - H g_t.  Rejected (a larger loss, a non-finite one, or a step the tuner refused):
 t <- t / 2 from the same base.  After ``MAX_BACKTRACKS`` halvings, or when -H g is not a
-descent direction, the memory is cleared and the step restarts along the capped gradient.
+descent direction, the memory is cleared and the step restarts along the unit gradient step.
 A refused trial within rounding of the base (``stalled``) means the base is a minimum to
 working precision: :func:`tuning.tune` counts it towards ``patience``.
 
@@ -31,6 +35,7 @@ import optax
 MEMORY = 10
 ARMIJO_C1 = 1e-4
 MAX_BACKTRACKS = 20
+MAX_STEP = 2.0  # largest coordinate move of one trial (t = 1)
 
 _lbfgs = optax.scale_by_lbfgs(memory_size=MEMORY)
 
@@ -60,19 +65,33 @@ def _where(c, a, b):
     return jax.tree.map(lambda u, v: jnp.where(c, u, v), a, b)
 
 
+def _unit_step(grad):
+    """-g / ||g||_inf (zero for g = 0): the first step of an empty memory."""
+    norm = optax.tree.norm(grad, ord=jnp.inf)
+    scale = 1.0 / jnp.where(norm > 0, norm, 1.0)  # g = 0 stays 0
+    return jax.tree.map(lambda g: -scale * g, grad)
+
+
 def _restart(x, grad):
-    """(d, memory) of a cleared memory at (x, g): d = -g capped to the unit ball."""
-    h, memory = _lbfgs.update(grad, _lbfgs.init(x), x)
-    return jax.tree.map(jnp.negative, h), memory
+    """(d, memory) of a cleared memory at (x, g): d = :func:`_unit_step`."""
+    _, memory = _lbfgs.update(grad, _lbfgs.init(x), x)
+    return _unit_step(grad), memory
+
+
+def _capped(d):
+    """d shrunk to ||d||_inf <= MAX_STEP."""
+    norm = optax.tree.norm(d, ord=jnp.inf)
+    return jax.tree.map(lambda v: v * (MAX_STEP / jnp.maximum(norm, MAX_STEP)), d)
 
 
 def _direction(memory, x, grad):
-    """(d = -H g, memory updated with (x, g)); the cleared memory's when -H g is not descent."""
+    """(d = -H g capped to ||d||_inf <= MAX_STEP, memory updated with (x, g)); the cleared
+    memory's when the memory is empty or -H g is not descent."""
     h, new = _lbfgs.update(grad, memory, x)
-    d = jax.tree.map(jnp.negative, h)
+    d = _capped(jax.tree.map(jnp.negative, h))
     d0, fresh = _restart(x, grad)
-    descent = optax.tree.vdot(grad, d) < 0
-    return _where(descent, d, d0), _where(descent, new, fresh)
+    use = (memory.count > 0) & (optax.tree.vdot(grad, d) < 0)
+    return _where(use, d, d0), _where(use, new, fresh)
 
 
 def step(state: State, x, loss, grad):
