@@ -157,6 +157,28 @@ def _compiled_iteration(problem, axes, n, n_real=None, mode="reverse"):
     return _cached_jit(problem, ("iteration", repr(axes), n, n_real, mode), build)
 
 
+_STEP_CACHE: dict = {}
+
+
+def _compiled_step(opt, opt_name, clip, args):
+    """AOT-compiled optimiser step (x, state, loss, grad) -> (x, state), shared by every
+    ``tune`` call with the same optimiser and shapes (the learning rate is in the state)."""
+    sig = repr(jax.tree.map(lambda a: (jnp.shape(a), jnp.result_type(a)), args))
+    key = (opt_name, clip if opt_name == "adam" else None, id(opt) if opt_name == "custom" else None, sig)
+    hit = _STEP_CACHE.get(key)
+    if hit is None or hit[0] is not opt and opt_name == "custom":
+        if opt_name == "lbfgs":
+            def step(x, s, loss, grad):
+                return _lbfgs.step(s, x, loss, grad)
+        else:
+            def step(x, s, loss, grad):
+                u, s = opt.update(grad, s, x)
+                return optax.apply_updates(x, u), s
+        hit = (opt, jax.jit(step).lower(*args).compile())
+        _STEP_CACHE[key] = hit
+    return hit[1]
+
+
 def _compile_cached(problem, fn, args):
     """AOT-compiled ``fn`` for these argument shapes, kept with the problem's entry."""
     sig = repr(jax.tree.map(lambda a: (jnp.shape(a), jnp.result_type(a)), args))
@@ -248,14 +270,6 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
     n_tasks = len(problem.tasks)
     nc = len(problem.constraints)
 
-    if opt_name == "lbfgs":
-        def _step(x, s, loss, grad, plants, lam):
-            return _lbfgs.step(s, x, loss, grad)
-    else:
-        def _step(x, s, loss, grad, plants, lam):
-            u, s = opt.update(grad, s, x)
-            return optax.apply_updates(x, u), s
-    step = jax.jit(_step)
 
     path = None if checkpoint_dir is None else os.path.join(os.fspath(checkpoint_dir), CHECKPOINT)
     if path is not None:
@@ -294,7 +308,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
             loss_f, parts_h, gnorm, nbad, gains = jax.device_get((loss, parts, gnorm, nbad, gains))  # one transfer
             if step_c is None:
                 tc = time.perf_counter()
-                step_c = step.lower(x, st["opt"], loss, grad, plants, st["lam"]).compile()
+                step_c = _compiled_step(opt, opt_name, clip, (x, st["opt"], loss, grad))
                 compile_s += time.perf_counter() - tc
             st["rollouts"] += n_real * n_tasks
             loss_f, gnorm, nbad = float(loss_f), float(gnorm), int(nbad)
@@ -318,7 +332,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                 rollouts=st["rollouts"], wall=time.perf_counter() - t_start - compile_s))
             if not accepted and opt_name == "lbfgs":  # a refused trial: backtrack from the base point
                 st["messages"].append(f"iteration {k}: trial refused ({reason}); step halved")
-                st["x"], st["opt"] = step_c(x, st["opt"], jnp.full_like(loss, jnp.inf), grad, plants, st["lam"])
+                st["x"], st["opt"] = step_c(x, st["opt"], jnp.full_like(loss, jnp.inf), grad)
             elif not accepted:
                 st["lr"] = st["lr"] / 2.0
                 st["messages"].append(f"iteration {k}: step rejected ({reason}); "
@@ -341,7 +355,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                     st["best"], st["best_x"] = loss_f, x
                 taken = True  # L-BFGS: a backtracking trial is no plateau
                 if opt_name == "lbfgs" and not st["done"]:
-                    st["x"], st["opt"] = step_c(x, st["opt"], loss, grad, plants, st["lam"])
+                    st["x"], st["opt"] = step_c(x, st["opt"], loss, grad)
                     taken = bool(st["opt"].accepted | st["opt"].stalled)
                 st["stale"] = 0 if improved else st["stale"] + int(taken)
                 if patience is not None and st["stale"] >= patience:
@@ -355,7 +369,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                     if opt_name == "lbfgs":  # a new loss: start again from this point
                         st["x"], st["opt"] = x, opt.init(x)
                 if not st["done"] and opt_name != "lbfgs":
-                    st["x"], st["opt"] = step_c(x, st["opt"], loss, grad, plants, st["lam"])
+                    st["x"], st["opt"] = step_c(x, st["opt"], loss, grad)
                     st["rollouts"] += n_real * n_tasks * _linesearch_evaluations(st["opt"])
             st["it"] = k + 1
             st["wall"] = time.perf_counter() - t_start - compile_s
