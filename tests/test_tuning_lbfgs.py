@@ -1,7 +1,7 @@
 """tuning.lbfgs: the evaluation-per-trial L-BFGS reaches the Rosenbrock minimum, keeps Armijo's
 sufficient decrease on every accepted trial, halves the step on a refused one (also one the
 caller marks with inf), flags a trial within rounding of the base as stalled, takes a unit
-first step and caps the quasi-Newton step."""
+first step, caps the quasi-Newton step and keeps a trust radius."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -99,3 +99,24 @@ def test_quasi_newton_steps_are_capped_at_max_step():
     step = x - st.x
     np.testing.assert_allclose(float(jnp.max(jnp.abs(step))), lbfgs.MAX_STEP, rtol=1e-12)
     np.testing.assert_allclose(step / jnp.linalg.norm(step), -g / jnp.linalg.norm(g), rtol=1e-9)
+
+
+def test_trust_radius_follows_the_last_accepted_step():
+    """A trial accepted after backtracking caps the next direction at the step that worked;
+    a full step doubles the cap (up to MAX_STEP)."""
+    f = lambda x: jnp.sum((x - 3.0) ** 2)  # noqa: E731
+    vg = jax.value_and_grad(f)
+    x0 = jnp.zeros(2)
+    v, g = vg(x0)
+    trial, st = lbfgs.step(lbfgs.init(x0), x0, v, g)  # base; unit first step
+    trial, st = lbfgs.step(st, trial, jnp.inf, g)     # refused: t = 1/2
+    trial, st = lbfgs.step(st, trial, jnp.inf, g)     # refused: t = 1/4
+    v, g = vg(trial)
+    trial, st = lbfgs.step(st, trial, v, g)           # accepted after backtracking
+    assert bool(st.accepted)
+    np.testing.assert_allclose(float(st.radius), 0.25, rtol=1e-12)
+    assert float(jnp.max(jnp.abs(st.direction))) <= 0.25 * (1 + 1e-12)
+    v, g = vg(trial)
+    trial, st = lbfgs.step(st, trial, v, g)           # a full step accepted: the cap doubles
+    assert bool(st.accepted)
+    np.testing.assert_allclose(float(st.radius), 0.5, rtol=1e-12)
