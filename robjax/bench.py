@@ -789,7 +789,7 @@ def _launches(g: dict) -> str:
 
 
 def launch_count(compiled_text: str) -> dict:
-    """Kernels one call of a compiled module launches: the fusions, custom calls and copies of
+    """Kernels one call of a compiled module launches: the fusions, custom calls, dots and copies of
     its entry, plus every ``while`` body's (and condition's) kernels times the loop's known
     trip count, nested loops multiplied out.  ``loops``: one row per while loop (body kernels,
     trip count, the condition's kernels, kernels it launches in all), the outermost first.  Where launches bound the
@@ -803,7 +803,7 @@ def launch_count(compiled_text: str) -> dict:
         if not m or not head.rstrip().endswith("{"):
             continue
         body = comp.split("\n")[1:]
-        kernels = sum(bool(re.search(r"= [^=]*? (fusion|custom-call|copy)\(", ln)) for ln in body)
+        kernels = sum(bool(re.search(r"= [^=]*? (fusion|custom-call|copy|dot)\(", ln)) for ln in body)
         whiles = [(w.group(1), w.group(2), int(t.group(1)) if (t := re.search(r"known_trip_count[^0-9]*(\d+)", ln)) else None)
                   for ln in body if (w := re.search(r"condition=%?([\w.\-]+), body=%?([\w.\-]+)", ln))]
         comps[m.group(2)] = (kernels, whiles)

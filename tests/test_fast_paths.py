@@ -228,3 +228,37 @@ def test_traced_inertia_gate():
         del PLANTS["planar8"]
     assert seen == {("rx60", "mass"): True, ("puma560", "mass"): True, ("planar8", "mass"): False,
                     ("rx60", "a"): False, ("planar2", "alpha"): False}
+
+
+def test_matrix_gain_is_elementwise_and_compiles_without_a_dot():
+    """apply_gain(K, x) = K x for a scalar, diagonal or full K (rows of a batch of x), and a
+    computed-torque rollout with per-sample matrix gains (vmapped, as the tuner's per-sample
+    gradient has them) compiles to loops without a dot call: a batched 3 x 3 product per
+    sample was one dot per step forward and two backward (40 % of the default job's CT
+    gradient on a CPU)."""
+    from robjax.control import ComputedTorque, PDGains
+    from robjax.control.protocol import apply_gain
+    from robjax.simulate import simulate
+
+    K = jnp.array([[2.0, 0.5, 0.0], [0.1, 3.0, -0.2], [0.0, 0.3, 1.0]])
+    x = jnp.array([0.3, -1.0, 2.0])
+    np.testing.assert_allclose(apply_gain(K, x), K @ x, rtol=1e-14)
+    np.testing.assert_allclose(apply_gain(jnp.diag(K), x), jnp.diag(K) * x, rtol=1e-14)
+    np.testing.assert_allclose(apply_gain(2.0, x), 2.0 * x, rtol=1e-14)
+    X = jnp.stack([x, 2 * x + 1])
+    np.testing.assert_allclose(apply_gain(K, X), X @ K.T, rtol=1e-14)
+    np.testing.assert_allclose(apply_gain(K[:2], x), K[:2] @ x, rtol=1e-14)  # rectangular
+
+    arm = plants.planar(2)
+    law = ComputedTorque(model=arm)
+    q0, z = jnp.array([0.1, -0.2]), np.zeros(2)
+    reference = lambda t: (z, z, z)  # noqa: E731
+
+    def loss(kp_diag):
+        gains = PDGains(kp=jnp.diag(kp_diag), kd=jnp.diag(2 * jnp.sqrt(kp_diag)))
+        tr = simulate(arm, law, gains, reference, (q0, jnp.zeros(2)), dt=0.01, steps=8)
+        return jnp.sum(tr.q ** 2)
+
+    kps = jnp.array([[25.0, 16.0], [36.0, 9.0]])
+    text = jax.jit(jax.vmap(jax.value_and_grad(loss))).lower(kps).compile().as_text()
+    assert " dot(" not in text

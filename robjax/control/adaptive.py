@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from robjax import dynamics as dyn
-from robjax.control.protocol import ControlLaw, apply_gain, gain_matrix
+from robjax.control.protocol import ControlLaw, apply_gain
 from robjax.control.robust import lyapunov_matrix
 from robjax._pytree import pytree_dataclass, static_field
 
@@ -106,9 +106,8 @@ class AdaptiveInverseDynamics(ControlLaw):
         qt, qdt = q - reference.q, qd - reference.qd
         eps = jnp.concatenate([qt, qdt])
         P = lyapunov_matrix(gains.kp, gains.kd, gains.Q, n, q.dtype)
-        v = P[n:, :] @ eps
-        Kp, Kd = gain_matrix(gains.kp, n, q.dtype), gain_matrix(gains.kd, n, q.dtype)
-        a_q = reference.qdd - Kd @ qdt - Kp @ qt
+        v = apply_gain(P[n:, :], eps)
+        a_q = reference.qdd - apply_gain(gains.kd, qdt) - apply_gain(gains.kp, qt)
         tau = dyn.inverse_dynamics(dyn.with_inertial_parameters(self.model, theta), q, qd, a_q)
         if self.use_desired_acceleration or measurement.qdd is not None:
             qdd = reference.qdd if self.use_desired_acceleration else measurement.qdd

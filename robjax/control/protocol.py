@@ -43,7 +43,9 @@ class Reference(NamedTuple):
 def apply_gain(K, x):
     """K x for a scalar, per-joint vector (diagonal) or full matrix gain K."""
     K = jnp.asarray(K)
-    return K @ x if K.ndim == 2 else K * x
+    if K.ndim == 2:  # sum_j K_ij x_j: elementwise, fused; K @ x is a dot call per sample under vmap
+        return jnp.sum(K * jnp.asarray(x)[..., None, :], axis=-1)
+    return K * x
 
 
 def gain_matrix(K, n: int, dtype):

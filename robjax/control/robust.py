@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 
 from robjax import dynamics as dyn
-from robjax.control.protocol import ControlLaw, gain_matrix
+from robjax.control.protocol import ControlLaw, apply_gain, gain_matrix
 from robjax.linalg import lyap
 from robjax._pytree import pytree_dataclass
 
@@ -114,10 +114,9 @@ def _robust_parts(model, gains, measurement, reference):
     qdt = qd - reference.qd
     eps = jnp.concatenate([qt, qdt])
     P = lyapunov_matrix(gains.kp, gains.kd, gains.Q, n, q.dtype)
-    v = P[n:, :] @ eps  # BᵀPε (B selects the lower block row)
+    v = apply_gain(P[n:, :], eps)  # BᵀPε (B selects the lower block row)
     da = robust_term(v, gains.rho, gains.epsilon)
-    Kp, Kd = gain_matrix(gains.kp, n, q.dtype), gain_matrix(gains.kd, n, q.dtype)
-    a_r = reference.qdd - Kd @ qdt - Kp @ qt + da
+    a_r = reference.qdd - apply_gain(gains.kd, qdt) - apply_gain(gains.kp, qt) + da
     return a_r, da, v, eps
 
 
