@@ -220,7 +220,35 @@ def run(cfg, log=print):
                    tuned_gains={m: {f: np.round(np.asarray(v), 4).tolist() for f, v in r.gains._asdict().items()}
                                 for m, r in results.items()})
     summary["targets"] = targets(summary)
+    summary["timing_repeats"] = timing_repeats(prob, table, budget, cfg.get("repeats", REPEATS), log)
     return summary
+
+
+REPEATS = 5
+
+
+def timing_repeats(prob, table, budget, repeats, log=print) -> dict | None:
+    """Wall time to CMA-ES's final loss, L-BFGS and CMA-ES rerun ``repeats`` times each,
+    alternating (same seeds, so the same iterates; each run stops at the target): the single
+    run's ratio moves with this machine's load, the medians' ratio much less."""
+    lb, cma = table["lbfgs"], table["cma-es"]
+    if lb["rollouts_to_cma"] is None or repeats < 1:
+        return None
+    per = prob.n_train * len(prob.tasks)
+    k = lb["rollouts_to_cma"] // per  # L-BFGS evaluations to the target
+    walls = {"lbfgs": [], "cma-es": []}
+    for _ in range(repeats):
+        r = tuning.tune(prob, optimizer="lbfgs", iters=k, lr=1.0)
+        walls["lbfgs"].append(r.history[-1]["wall"])
+        r = baselines.cma_es(prob, cma["rollouts_to_cma"], sigma0=0.3, popsize=POP)
+        walls["cma-es"].append(r.history[-1]["wall"])
+    med = {m: float(np.median(w)) for m, w in walls.items()}
+    out = dict(repeats=repeats, lbfgs_evaluations=k, walls=walls, median=med,
+               speedup_median=med["cma-es"] / med["lbfgs"],
+               speedup_range=[min(walls["cma-es"]) / max(walls["lbfgs"]), max(walls["cma-es"]) / min(walls["lbfgs"])])
+    log(f"timing repeats: L-BFGS {med['lbfgs']:.3f} s, CMA-ES {med['cma-es']:.3f} s (medians of {repeats}): "
+        f"{out['speedup_median']:.1f}x")
+    return out
 
 
 def targets(s) -> dict:
@@ -271,6 +299,15 @@ def markdown(s) -> str:
             r = v["methods"][m]
             cells.append("not reached" if r["rollouts"] is None else f"{r['rollouts']} / {r['wall_s']:.3g}")
         L.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
+    rep = s.get("timing_repeats")
+    if rep:
+        w = rep["walls"]
+        L += ["", f"Repeated timing ({rep['repeats']} alternating reruns of each, to the target: L-BFGS "
+              f"{rep['lbfgs_evaluations']} evaluations, CMA-ES {s['methods']['cma-es']['rollouts_to_cma']} rollouts): "
+              f"L-BFGS median {rep['median']['lbfgs']:.3f} s (range {min(w['lbfgs']):.3f}-{max(w['lbfgs']):.3f}), "
+              f"CMA-ES median {rep['median']['cma-es']:.3f} s (range {min(w['cma-es']):.3f}-{max(w['cma-es']):.3f}); "
+              f"speed-up of the medians **{rep['speedup_median']:.1f}x** (extremes {rep['speedup_range'][0]:.1f}x-"
+              f"{rep['speedup_range'][1]:.1f}x)."]
     L += ["", f"Rescoring check: largest relative difference between a method's own recorded training loss and the "
           f"common rescoring: {max(t['record_mismatch'] for t in s['methods'].values()):.2g}. "
           f"Total wall time {s['wall_s_total']:.0f} s."]

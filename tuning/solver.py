@@ -332,7 +332,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                 rollouts=st["rollouts"], wall=time.perf_counter() - t_start - compile_s))
             if not accepted and opt_name == "lbfgs":  # a refused trial: backtrack from the base point
                 st["messages"].append(f"iteration {k}: trial refused ({reason}); step halved")
-                st["x"], st["opt"] = step_c(x, st["opt"], jnp.full_like(loss, jnp.inf), grad)
+                st["x"], st["opt"] = step_c(x, st["opt"], np.full(loss.shape, np.inf, loss.dtype), grad)
             elif not accepted:
                 st["lr"] = st["lr"] / 2.0
                 st["messages"].append(f"iteration {k}: step rejected ({reason}); "
@@ -356,7 +356,7 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
                 taken = True  # L-BFGS: a backtracking trial is no plateau
                 if opt_name == "lbfgs" and not st["done"]:
                     st["x"], st["opt"] = step_c(x, st["opt"], loss, grad)
-                    taken = bool(st["opt"].accepted | st["opt"].stalled)
+                    taken = bool(st["opt"].accepted) or bool(st["opt"].stalled)  # no eager op (one compiles)
                 st["stale"] = 0 if improved else st["stale"] + int(taken)
                 if patience is not None and st["stale"] >= patience:
                     st["messages"].append(f"stopped: plateau ({patience} iterations without relative "
