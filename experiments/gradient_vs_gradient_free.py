@@ -17,11 +17,13 @@ on the held-out plants (:func:`tuning.baselines.heldout_curve`).  Budget: the Ad
 rollouts (iterations x training plants); each baseline gets the same budget in whole
 generations of 16 candidates; L-BFGS runs the same number of iterations.  A rollout is one forward closed-loop
 simulation of one plant; a gradient iteration counts its n forward rollouts (the backward pass
-is paid in wall time, not in rollouts); L-BFGS's rollouts include its backtracking line
-search's loss evaluations (n each; :func:`tuning.tune` counts them from optax's
-``num_linesearch_steps``).  Wall time excludes compilation (each method's
+is paid in wall time, not in rollouts); every L-BFGS line-search trial is one such
+iteration (:mod:`tuning.lbfgs`), so its rollouts count them all.  Wall time excludes compilation (each method's
 compile time is reported apart).  Targets: the CMA-ES final training loss; the table gives
-each method's rollouts and wall time to reach it (first incumbent at or below it).
+each method's rollouts and wall time to reach it (first incumbent at or below it).  The
+wall-time ratio of one run moves with the machine's load (by up to ~40 % on a shared 2-core
+VM), so L-BFGS and CMA-ES are then rerun to the target 5 times each, alternating, and the
+ratio of the median times is reported too (:func:`timing_repeats`).
 
 Writes to experiments/out/gradient_vs_gradient_free/ (or --out DIR), every file atomically:
 convergence.png (loss against rollouts and against wall time), summary.md (also printed) and
