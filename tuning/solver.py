@@ -162,11 +162,12 @@ _STEP_CACHE: dict = {}
 
 def _compiled_step(opt, opt_name, clip, args):
     """AOT-compiled optimiser step (x, state, loss, grad) -> (x, state), shared by every
-    ``tune`` call with the same optimiser and shapes (the learning rate is in the state)."""
-    sig = repr(jax.tree.map(lambda a: (jnp.shape(a), jnp.result_type(a)), args))
+    ``tune`` call with the same optimiser, shapes and shardings (the learning rate is in the
+    state; a sharded run's replicated arrays need their own executable)."""
+    sig = repr(jax.tree.map(lambda a: (jnp.shape(a), jnp.result_type(a), getattr(a, "sharding", None)), args))
     key = (opt_name, clip if opt_name == "adam" else None, id(opt) if opt_name == "custom" else None, sig)
     hit = _STEP_CACHE.get(key)
-    if hit is None or hit[0] is not opt and opt_name == "custom":
+    if hit is None or (opt_name == "custom" and hit[0] is not opt):
         if opt_name == "lbfgs":
             def step(x, s, loss, grad):
                 return _lbfgs.step(s, x, loss, grad)
