@@ -222,14 +222,14 @@ def run(cfg, log=print):
                    tuned_gains={m: {f: np.round(np.asarray(v), 4).tolist() for f, v in r.gains._asdict().items()}
                                 for m, r in results.items()})
     summary["targets"] = targets(summary)
-    summary["timing_repeats"] = timing_repeats(prob, table, budget, cfg.get("repeats", REPEATS), log)
+    summary["timing_repeats"] = timing_repeats(prob, table, cfg.get("repeats", REPEATS), log)
     return summary
 
 
 REPEATS = 5
 
 
-def timing_repeats(prob, table, budget, repeats, log=print) -> dict | None:
+def timing_repeats(prob, table, repeats, log=print) -> dict | None:
     """Wall time to CMA-ES's final loss, L-BFGS and CMA-ES rerun ``repeats`` times each,
     alternating (same seeds, so the same iterates; each run stops at the target): the single
     run's ratio moves with this machine's load, the medians' ratio much less."""

@@ -5,8 +5,8 @@ fresh samples per iteration with ``resample=True``), then takes x_{k+1} = x_k + 
 update (Adam by default, gradient clipped to a global norm ``clip``; or L-BFGS,
 :mod:`tuning.lbfgs`, whose backtracking trials are iterations: an iteration is then one
 loss-and-gradient evaluation, an accepted trial's gradient the next step's).  A step whose
-loss or gradient is non-finite, that makes more
-training samples diverge than at the start, or whose loss grows beyond ``max_increase``
+loss or gradient is non-finite, that makes more training samples diverge than at the start,
+or whose loss grows beyond ``max_increase``
 times the best so far is *rejected*: x and the optimiser state go back to the last
 accepted point and the learning rate is halved (recorded in the history and messages; for
 L-BFGS the trial is refused and the step from the last base point halved), so the returned
@@ -160,12 +160,16 @@ def _compiled_iteration(problem, axes, n, n_real=None, mode="reverse"):
 _STEP_CACHE: dict = {}
 
 
+def _signature(args) -> str:
+    """Shapes, dtypes and shardings of ``args``: what an AOT-compiled executable is bound to."""
+    return repr(jax.tree.map(lambda a: (jnp.shape(a), jnp.result_type(a), getattr(a, "sharding", None)), args))
+
+
 def _compiled_step(opt, opt_name, clip, args):
     """AOT-compiled optimiser step (x, state, loss, grad) -> (x, state), shared by every
     ``tune`` call with the same optimiser, shapes and shardings (the learning rate is in the
     state; a sharded run's replicated arrays need their own executable)."""
-    sig = repr(jax.tree.map(lambda a: (jnp.shape(a), jnp.result_type(a), getattr(a, "sharding", None)), args))
-    key = (opt_name, clip if opt_name == "adam" else None, id(opt) if opt_name == "custom" else None, sig)
+    key = (opt_name, clip if opt_name == "adam" else None, id(opt) if opt_name == "custom" else None, _signature(args))
     hit = _STEP_CACHE.get(key)
     if hit is None or (opt_name == "custom" and hit[0] is not opt):
         if opt_name == "lbfgs":
@@ -182,7 +186,7 @@ def _compiled_step(opt, opt_name, clip, args):
 
 def _compile_cached(problem, fn, args):
     """AOT-compiled ``fn`` for these argument shapes, kept with the problem's entry."""
-    sig = repr(jax.tree.map(lambda a: (jnp.shape(a), jnp.result_type(a)), args))
+    sig = _signature(args)
     for key, hit in list(_LG_CACHE.items()):  # a copy: precompiling threads may add entries
         if hit[0] is problem and hit[1] is fn:
             comp = hit[2] if len(hit) > 2 else {}
@@ -270,7 +274,6 @@ def tune(problem, *, optimizer="adam", iters: int = 200, lr: float = 0.05, clip:
     lg = _compiled_iteration(problem, axes, n, n_real, mode)
     n_tasks = len(problem.tasks)
     nc = len(problem.constraints)
-
 
     path = None if checkpoint_dir is None else os.path.join(os.fspath(checkpoint_dir), CHECKPOINT)
     if path is not None:
