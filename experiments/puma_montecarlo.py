@@ -23,7 +23,8 @@ script measures and reports it: ``adaptive_textbook_gamma``), so the design uses
 Γ = 0.05·10^k (k = 0, 1, …) at which every training sample is stable.
 
 Tuned gains: :func:`tuning.tune` (Adam on the log of each gain) on ``--train`` Monte Carlo
-plants (key 0; the same horizon; one fixed noise realisation at the mid-range levels),
+plants (key 0; the same horizon; mid-range noise levels, each plant its own realisation,
+fixed over the iterations: :func:`tuning.objective.sample_key`),
 loss CVaR_0.9 of the RMS error + 0.1 · CVaR_0.9 of the effort ∫‖τ‖²dt relative to the
 analytic design's (so that raising every gain is not free).  Tuned: K_P, K_D per joint (and K_I
 for PID; ρ, ε_b for robust IDC; one shared Γ for adaptive IDC).  Each tuned Result is saved
@@ -81,6 +82,7 @@ from robjax.trajectory import quintic  # noqa: E402
 from tuning import goals, params, risk  # noqa: E402
 from tuning import montecarlo as mc  # noqa: E402
 from tuning.defaults import initial_gains  # noqa: E402
+from tuning.objective import sample_key  # noqa: E402
 from tuning.result import encode  # noqa: E402
 
 OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "out", "puma_montecarlo")
@@ -173,13 +175,15 @@ def training_problem(name, law, gains, cfg, effort_ref):
 
 
 def _training_batch(cfg):
-    """The training plants (one noise realisation), padded to the chunk size: one compiled shape."""
+    """The training plants and their noise keys as :func:`tuning.tune` rolls them out (the
+    training problem's key folded per plant and task), padded to the chunk size: one compiled shape."""
     arm = plants.puma560()
     n = cfg["train"]
     p = unc.sample(arm, unc.Spec(perturbations=spec().perturbations), jax.random.key(TRAIN_KEY), n)
     mid = make_noise(q_std=0.5 * Q_STD[1], qd_std=0.5 * QD_STD[1])
     nz = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), mid)
-    batch = (p, nz, jnp.stack([jax.random.key(7)] * n))
+    keys = jax.vmap(lambda pl: sample_key(jax.random.key(7), pl, tuning.Task(*task(cfg))))(p)
+    batch = (p, nz, keys)
     return pad_samples(batch, max(cfg["chunk"], n))[0], n
 
 
@@ -206,7 +210,7 @@ def tuned_gains(name, law, g0, fn, cfg, train, n_train, folder, log):
     """Tune (or reuse the saved Result of the same settings)."""
     path = os.path.join(folder, f"{name}.json")
     ident = _hash(dict(cfg={k: cfg[k] for k in ("train", "iters", "lr", "dt", "duration", "move")},
-                       gains=encode(g0)))
+                       gains=encode(g0), noise_keys="per sample"))
     if os.path.exists(path):
         try:
             res = tuning.load(path)

@@ -201,6 +201,34 @@ def test_nominal_fields_folded_into_the_rollout_give_the_same_loss_and_gradient(
         np.testing.assert_allclose(u, v, rtol=1e-10, atol=1e-14)
 
 
+def test_each_sample_and_task_draws_its_own_noise(small):
+    """With sim noise, a rollout's key is sample_key(key, sample, task): a different key per
+    Monte Carlo sample and per task (not one noise sequence for all), the same at every call
+    and on the folded and the plain path (same values, same key)."""
+    from robjax.simulate import noise
+    from tuning.objective import rollout, sample_key
+
+    key = jax.random.key(3)
+    prob = small.replace(sim=dict(noise=noise(q_std=1e-3, torque_std=0.05), key=key))
+    plants, axes, n = prob.samples("train")
+    task = prob.tasks[0]
+    other = task._replace(x0=(jnp.full(1, 0.01), jnp.zeros(1)))
+    data = lambda k: jax.random.key_data(k)  # noqa: E731
+    keys = jax.jit(jax.vmap(lambda p: data(sample_key(key, p, task)), in_axes=(axes,)))(plants)
+    assert len({tuple(np.asarray(k).tolist()) for k in keys}) == n  # one key per sample
+    p0 = jax.tree.map(lambda a: a[0], plants)
+    np.testing.assert_array_equal(data(sample_key(key, p0, task)), keys[0])  # deterministic, jit or not
+    assert not np.array_equal(data(sample_key(key, p0, other)), keys[0])  # and per task
+    assert not np.array_equal(data(sample_key(jax.random.key(4), p0, task)), keys[0])
+    tr = jax.jit(lambda p: rollout(prob, p, prob.gains, task))(p0)
+    own = simulate(p0, prob.law, prob.gains, task.reference, task.x0, dt=prob.dt, steps=prob.steps,
+                   noise=prob.sim["noise"], key=sample_key(key, p0, task))
+    shared = simulate(p0, prob.law, prob.gains, task.reference, task.x0, dt=prob.dt, steps=prob.steps,
+                      noise=prob.sim["noise"], key=key)
+    np.testing.assert_allclose(tr.q, own.q, rtol=0, atol=1e-12)
+    assert np.max(np.abs(np.asarray(tr.q) - np.asarray(shared.q))) > 1e-5
+
+
 def test_params_transforms_roundtrip_and_grad():
     g = (jnp.diag(jnp.array([4.0, 9.0])), jnp.array([0.3, 0.7]), 2.0)
     free = (params.positive("per_joint"), params.box(0.0, 1.0), params.fixed())

@@ -23,9 +23,31 @@ from jax.flatten_util import ravel_pytree
 from tuning import params as _params
 
 
+def sample_key(key, *trees):
+    """``key`` folded with a hash of the floating-point leaves of ``trees`` (a plant sample and
+    a task): each sample and task draws its own sensor noise and disturbance, and the same
+    sample draws the same at every iteration (common random numbers), whichever path (tuning,
+    evaluation, baselines, Monte Carlo chunks) rolls it out and whatever its index.
+
+        h = Σ_leaves (1000003^l · Σ_j (2j + 1) · bits_f32(leaf_j))  mod 2³²
+    """
+    h = jnp.zeros((), jnp.uint32)
+    for leaf in jax.tree.leaves(trees):
+        a = jnp.asarray(leaf)
+        if not jnp.issubdtype(a.dtype, jnp.floating):
+            continue
+        bits = jax.lax.bitcast_convert_type(jax.lax.stop_gradient(a).astype(jnp.float32), jnp.uint32).ravel()
+        h = h * jnp.uint32(1000003) + jnp.sum(bits * (2 * jnp.arange(bits.size, dtype=jnp.uint32) + 1))
+    return jax.random.fold_in(key, h)
+
+
 def rollout(problem, plant, gains, task):
-    """One closed-loop Trajectory of ``task`` on ``plant`` with the problem's backend."""
+    """One closed-loop Trajectory of ``task`` on ``plant`` with the problem's backend; with
+    sensor noise or a disturbance in ``problem.sim`` its key is :func:`sample_key` of the
+    sample and the task (not one noise sequence shared by every sample)."""
     kw = dict(dt=problem.dt, steps=problem.steps, **problem.sim)
+    if kw.get("noise") is not None and kw.get("key") is not None:
+        kw["key"] = sample_key(kw["key"], plant, task)
     if problem.backend == "mjx":
         from robjax.mjx import simulate_mjx
         return simulate_mjx(plant, problem.law, gains, task.reference, task.x0, **kw)

@@ -79,7 +79,9 @@ class Problem:
     dt, steps: integration step (s) and number of control periods (static).
     goals: soft :class:`~tuning.goals.Goal` s; constraints: hard :class:`~tuning.goals.Constraint` s.
     free: :mod:`tuning.params` mask (None = every leaf positive per joint; an all-zero leaf fixed).
-    sim: extra options of the simulator (integrator, torque_limit, control_every, ...).
+    sim: extra options of the simulator (integrator, torque_limit, control_every, ...); with
+      ``noise`` and ``key`` each sample and task draws its own noise from ``key``
+      (:func:`tuning.objective.sample_key`), the same at every iteration.
     uncertainty: None (nominal only), a robjax.uncertainty.Spec, or a callable
       ``(plant, key, n) -> (batched plant, in_axes)`` (e.g. MJX ``batch_plant``).
     n_train, n_heldout, key_train, key_heldout: Monte Carlo sizes and integer seeds.
