@@ -20,8 +20,9 @@ python3 -c "import jax, mujoco, optax; print(jax.__version__, jax.devices(), muj
 if [ "$MODE" = gradients ] || [ "$MODE" = gradients_short ]; then
   # issue 13: the tuner's gradient modes; the same with XLA's command buffers (CUDA graphs) for
   # while loops, which take the per-kernel launch out of every loop iteration; the default job
-  timeout 60 python3 -m pytest -q -p no:cacheprovider tests/test_tuning.py -k forward_mode 2>&1 | tail -3 | tee "$OUT/pytest_gpu.txt"
+  # (the bench first: a run cut short by the device budget still brings its numbers back)
   timeout 170 python3 -m robjax.bench --sections gradients --budget-s 150 --out "$OUT" --tag gpu4
+  timeout 60 python3 -m pytest -q -p no:cacheprovider tests/test_tuning.py -k forward_mode 2>&1 | tail -3 | tee "$OUT/pytest_gpu.txt"
   XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
     timeout 110 python3 -m robjax.bench --sections gradients --budget-s 90 --out "$OUT" --tag gpu4_cmdbuf
   [ "$MODE" = gradients ] && timeout 150 python3 -m robjax.bench --sections job --budget-s 140 --out "$OUT" --tag gpu4_job
