@@ -68,6 +68,7 @@ from robjax.control import (AccelerationFeedbackComputedTorque, AccelerationFeed
 from robjax.plants import _rx60 as RX  # noqa: E402  (the paper's printed matrices)
 from robjax.plants import rx60  # noqa: E402
 from robjax.simulate import band_limited_noise, disturbance_key, noise, simulate  # noqa: E402
+from tuning.objective import sample_key  # noqa: E402
 from tuning import goals  # noqa: E402
 
 OUT = os.path.join(ROOT, "experiments", "out", "rx60_paper")
@@ -349,9 +350,11 @@ def tuned_section(out: str, arm, gains, std, steps: int, iters: int) -> dict:
                 "effort_N2m2s": float(np.mean([r[1] for r in rows])),
                 "peak_torque_Nm": float(np.max([r[2] for r in rows]))}, rows[0]
 
-    train_eff = float(evaluate(gains, jax.random.key(NOISE_KEY))[1])
+    task = tuning.Task(tj.setpoint(q_des), x0)
+    # the training noise as tune draws it: the problem's key folded with the plant and task
+    train_eff = float(evaluate(gains, sample_key(jax.random.key(NOISE_KEY), arm, task))[1])
     problem = tuning.Problem(
-        plant=arm, law=law, gains=gains, tasks=tuning.Task(tj.setpoint(q_des), x0), dt=DT_TUNE, steps=steps,
+        plant=arm, law=law, gains=gains, tasks=task, dt=DT_TUNE, steps=steps,
         sim=dict(noise=nz, key=jax.random.key(NOISE_KEY)), goals=[goals.tracking("rms")],
         constraints=[goals.Constraint(goals.custom("effort_ratio", lambda tr, g: metrics.control_effort(tr.t, tr.tau)
                                                    / train_eff), 1.0)], name="rx60_paper_ct")
