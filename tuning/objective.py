@@ -29,7 +29,7 @@ def sample_key(key, *trees):
     sample draws the same at every iteration (common random numbers), whichever path (tuning,
     evaluation, baselines, Monte Carlo chunks) rolls it out and whatever its index.
 
-        h = Σ_leaves (1000003^l · Σ_j (2j + 1) · bits_f32(leaf_j))  mod 2³²
+        h ← 1000003 h + Σ_j (2j + 1) bits_f32(leaf_j)  (mod 2³², leaf by leaf, h = 0 first)
     """
     h = jnp.zeros((), jnp.uint32)
     for leaf in jax.tree.leaves(trees):
@@ -37,7 +37,7 @@ def sample_key(key, *trees):
         if not jnp.issubdtype(a.dtype, jnp.floating):
             continue
         bits = jax.lax.bitcast_convert_type(jax.lax.stop_gradient(a).astype(jnp.float32), jnp.uint32).ravel()
-        h = h * jnp.uint32(1000003) + jnp.sum(bits * (2 * jnp.arange(bits.size, dtype=jnp.uint32) + 1))
+        h = h * jnp.uint32(1000003) + jnp.sum(bits * (2 * jnp.arange(bits.size, dtype=jnp.uint32) + 1), dtype=jnp.uint32)
     return jax.random.fold_in(key, h)
 
 
