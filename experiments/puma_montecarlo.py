@@ -182,7 +182,8 @@ def _training_batch(cfg):
     p = unc.sample(arm, unc.Spec(perturbations=spec().perturbations), jax.random.key(TRAIN_KEY), n)
     mid = make_noise(q_std=0.5 * Q_STD[1], qd_std=0.5 * QD_STD[1])
     nz = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), mid)
-    keys = jax.vmap(lambda pl: sample_key(jax.random.key(7), pl, tuning.Task(*task(cfg))))(p)
+    train_task, key = tuning.Task(*task(cfg)), jax.random.key(7)
+    keys = jax.vmap(lambda pl: sample_key(key, pl, train_task))(p)
     batch = (p, nz, keys)
     return pad_samples(batch, max(cfg["chunk"], n))[0], n
 

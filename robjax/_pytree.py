@@ -44,7 +44,8 @@ def pytree_dataclass(cls):
         return tuple(getattr(obj, n) for n in data), tuple(getattr(obj, n) for n in meta)
 
     def flatten_with_keys(obj):
-        return tuple(zip(keys, (getattr(obj, n) for n in data))), tuple(getattr(obj, n) for n in meta)
+        children, aux = flatten(obj)
+        return tuple(zip(keys, children)), aux
 
     def unflatten(aux, children):
         obj = object.__new__(cls)

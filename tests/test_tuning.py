@@ -213,7 +213,7 @@ def test_each_sample_and_task_draws_its_own_noise(small):
     plants, axes, n = prob.samples("train")
     task = prob.tasks[0]
     other = task._replace(x0=(jnp.full(1, 0.01), jnp.zeros(1)))
-    data = lambda k: jax.random.key_data(k)  # noqa: E731
+    data = jax.random.key_data
     keys = jax.jit(jax.vmap(lambda p: data(sample_key(key, p, task)), in_axes=(axes,)))(plants)
     assert len({tuple(np.asarray(k).tolist()) for k in keys}) == n  # one key per sample
     p0 = jax.tree.map(lambda a: a[0], plants)
