@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import jax
 
+from robjax import _carry
+
 INTEGRATORS = ("euler", "rk4")
 
 __all__ = ["INTEGRATORS", "check_integrator", "euler", "rk4", "semi_implicit_euler", "step",
@@ -56,10 +58,12 @@ _RK4_WEIGHTS = (1 / 6, 1 / 3, 1 / 3, 1 / 6)  # b_i
 def rk4(f, t, x, h):
     """Classical RK4 step of x' = f(t, x) (x a pytree; module docstring), written as a loop
     over the four stages, k_i = f(t + c_i h, x + c_i h k_{i-1}), x_{k+1} = x + h sum b_i k_i,
-    so ``f`` (a whole forward-dynamics pass) is traced once, not four times: a quarter of
-    the graph to trace, differentiate and (on CPU, where the stage loop stays a loop)
-    compile.  On other backends the stages are unrolled in the compiled code, where fused
-    kernels matter more than compile time."""
+    so ``f`` (a whole forward-dynamics pass) is traced and differentiated once, not four
+    times.  Off the CPU the loop is unrolled when lowered (``lax.scan(unroll=4)``), where
+    fused kernels matter more than compile time.  On the CPU it stays a loop: unrolled, the
+    default robjax-tune RX-60 problem (B = 16, 2 cores) runs 108 -> 41 kernels per time
+    step, its rollouts and gradients about 20 % faster, but every RK4 program compiles
+    about 50 % longer (its loss gradient 11 -> 17 s), and a user waits for compilation first."""
     dtype = jax.numpy.result_type(*jax.tree.leaves(x))
     nodes = jax.numpy.asarray(_RK4_NODES, dtype)
     weights = jax.numpy.asarray(_RK4_WEIGHTS, dtype)
@@ -70,7 +74,7 @@ def rk4(f, t, x, h):
         k = f(t + c * h, _axpy(x, k_prev, c * h))
         return (k, _axpy(acc, k, b * h)), None
 
-    k0 = jax.tree.map(jax.numpy.zeros_like, x)
+    k0 = _carry.like(jax.tree.map(jax.numpy.zeros_like, x), x)  # batched / with a tangent like x
     unroll = 1 if jax.default_backend() == "cpu" else len(_RK4_NODES)
     (_, out), _ = jax.lax.scan(stage, (k0, x), (nodes, weights), unroll=unroll)
     return out

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from robjax import dynamics as dyn
-from robjax import integrators
+from robjax import _carry, integrators
 from robjax._checks import require_finite
 from robjax.control.protocol import Measurement, Reference, check_gains
 from robjax._ldlt import solve_spd
@@ -500,7 +500,8 @@ def simulate(
     if law_state is None:
         law_state = law.init(gains, measure(0, q0, qd0))
     cur0 = jnp.zeros(n, dtype) if actuator is not None and actuator.mode == "voltage" else jnp.zeros(0, dtype)
-    carry = (q0, qd0, law_state, cur0, jnp.asarray(False))
+    carry = _carry.like((q0, qd0, law_state, cur0, jnp.asarray(False)),
+                        (plant, law, gains, reference, x0, noise, key, actuator, environment, limit))
     if not (isinstance(unroll, int) and unroll >= 1):
         raise ValueError(f"unroll must be a positive int, got {unroll!r}")
     final, (rec, cur, force) = scan_periods(control_period, carry, (jnp.arange(steps), dist), steps,

@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from robjax import dynamics as dyn
-from robjax import integrators, lie
+from robjax import _carry, integrators, lie
 from robjax.control.protocol import ControlLaw, apply_gain
 from robjax._pytree import pytree_dataclass, static_field
 
@@ -260,7 +260,8 @@ def kinematic_rollout(law: TaskVelocity, gains, q0, *, dt: float, steps: int):
             lambda s, x: law.velocity_command(gains, integral, x, zero, s)[0], t, q, dt, "rk4")
         return (q_new, integral + dt * e), (t, q, e)
 
-    (qf, integral), (t, q, e) = jax.lax.scan(body, (q0, integral0), jnp.arange(steps))
+    carry = _carry.like((q0, integral0), (law, gains))
+    (qf, integral), (t, q, e) = jax.lax.scan(body, carry, jnp.arange(steps))
     ef = task_error(law.model, law.reference, law.task, law.rows, qf, zero, steps * dt, law.frame).e
     cat = lambda a, b: jnp.concatenate([a, b[None]], axis=0)  # noqa: E731
     return cat(t, jnp.asarray(steps * dt, t.dtype)), cat(q, qf), cat(e, ef)

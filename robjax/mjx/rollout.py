@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
+from robjax import _carry
 from robjax.control.protocol import Measurement
 from robjax.mjx.plant import MjxPlant, with_options
 from robjax.simulate import (DEFAULT_STATE_BOUND, Trajectory, apply_law, check_horizon, check_rollout,
@@ -80,7 +81,7 @@ def simulate_mjx(
 
     if law_state is None:
         law_state = law.init(gains, measure(0, q0, qd0))
-    carry = (q0, qd0, law_state, jnp.asarray(False))
+    carry = _carry.like((q0, qd0, law_state, jnp.asarray(False)), (plant, law, gains, reference, x0, limit))
     final, rec = scan_periods(control_period, carry, jnp.arange(steps), steps, checkpoint_every, unroll)
     traj = to_trajectory(rec, record_every, diverged=final[-1])
     warn_if_diverged(traj, "simulate_mjx")
