@@ -153,24 +153,27 @@ def _q0(B, n, dtype, seed=0):
     return (0.1 * jax.random.normal(jax.random.key(seed), (B, n))).astype(dtype)
 
 
-def rollout_fn(plant, law, gains, reference, n, dtype, steps, sim=None):
-    """jit(vmap) of a rollout over initial positions, returning the final state."""
+def rollout_fn(plant, law, gains, reference, n, dtype, steps, sim=None, guard=True):
+    """jit(vmap) of a rollout over initial positions, returning the final state;
+    ``guard=False`` rolls out with ``state_bound=None`` (no divergence guard)."""
     import jax
     import jax.numpy as jnp
 
-    from robjax.simulate import simulate
+    from robjax.simulate import DEFAULT_STATE_BOUND, simulate
 
     sim = sim or simulate
+    bound = DEFAULT_STATE_BOUND if guard else None
 
     def one(q0):
         tr = sim(plant, law, gains, reference, (q0, jnp.zeros(n, dtype)), dt=DT, steps=steps,
-                 integrator="euler")
+                 integrator="euler", state_bound=bound)
         return tr.q[-1]
 
     return jax.jit(jax.vmap(one))
 
 
-def measure_rollout(robot, law_name, dtype_name, B, steps, repeats, fast=True):
+def measure_rollout(robot, law_name, dtype_name, B, steps, repeats, fast=True, guard=True):
+    """One rollout row; ``guard=False``: without the divergence guard (``state_bound=None``)."""
     import jax.numpy as jnp
 
     from robjax import dynamics
@@ -180,12 +183,12 @@ def measure_rollout(robot, law_name, dtype_name, B, steps, repeats, fast=True):
     n = plant.dof
     law, gains = _law(law_name, plant, n, dtype)
     _, ref = _setpoint(n, dtype)
-    f = rollout_fn(plant, law, gains, ref, n, dtype, steps)
+    f = rollout_fn(plant, law, gains, ref, n, dtype, steps, guard=guard)
     q0 = _q0(B, n, dtype)
     with dynamics.fast_path(fast):
         best, first = _timeit(f, q0, repeats=repeats)
     return dict(robot=robot, law=law_name, dtype=dtype_name, batch=B, steps=steps,
-                fast_path=fast, env_steps_per_s=B * steps / best, run_s=best, first_call_s=first)
+                fast_path=fast, guarded=guard, env_steps_per_s=B * steps / best, run_s=best, first_call_s=first)
 
 
 # ----------------------------------------------------------------------------- baselines
@@ -587,6 +590,7 @@ def ratios(res: dict) -> list[dict]:
     """The issue's targets as (name, value, target, met), computed from one run's results."""
     out = []
     R, H = res["rollouts"], res["baselines"].get("hand_two_link", [])
+    U = res.get("unguarded", [])
 
     def add(name, value, target, note=""):
         ok = None if value is None or target is None else bool(value >= target)
@@ -597,6 +601,10 @@ def ratios(res: dict) -> list[dict]:
         if r:
             add(f"analytic 2-link / hand-written loop, B={h['batch']} T={h['steps']}",
                 r["env_steps_per_s"] / h["env_steps_per_s"], 0.5)
+        u = _find(U, robot="planar2", law="PD", dtype="float32", batch=h["batch"], steps=h["steps"], fast_path=True)
+        if u:
+            add(f"analytic 2-link, state_bound=None (no divergence guard, as the hand loop) / hand-written loop, "
+                f"B={h['batch']} T={h['steps']}", u["env_steps_per_s"] / h["env_steps_per_s"], 0.5)
     P = res.get("profile", [])
     for p in P:
         if p["robot"] == "planar2" and p["unroll"] > 1:
@@ -703,9 +711,10 @@ def markdown(res: dict) -> str:
     lines += ["", "## Rollouts (analytic backend)", "",
               "| robot | law | dtype | batch | steps | path | env-steps/s | run s | first call s |",
               "| --- | --- | --- | ---: | ---: | --- | ---: | ---: | ---: |"]
-    for r in res["rollouts"]:
+    for r in res["rollouts"] + res.get("unguarded", []):
+        path = ('fast' if r['fast_path'] else 'plain') + ('' if r.get('guarded', True) else ', no guard')
         lines.append(f"| {r['robot']} | {r['law']} | {r['dtype']} | {r['batch']} | {r['steps']} | "
-                     f"{'fast' if r['fast_path'] else 'plain'} | {r['env_steps_per_s']:.3g} | {r['run_s']:.3g} | {r['first_call_s']:.2f} |")
+                     f"{path} | {r['env_steps_per_s']:.3g} | {r['run_s']:.3g} | {r['first_call_s']:.2f} |")
     lines += ["", "## MJX backend (same robot, PD)", "", "| robot | dtype | batch | steps | env-steps/s | first call s |",
               "| --- | --- | ---: | ---: | ---: | ---: |"]
     for r in res["mjx"]:
@@ -883,7 +892,7 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
     if unknown:
         raise ValueError(f"sections: unknown {sorted(unknown)}; choose from {SECTIONS}")
     res = dict(schema=SCHEMA, quick=quick, env=env, config={k: v for k, v in cfg.items()},
-               sections=list(sections), rollouts=[], mjx=[], fused=[], baselines={}, gradients=[], compile=[],
+               sections=list(sections), rollouts=[], unguarded=[], mjx=[], fused=[], baselines={}, gradients=[], compile=[],
                memory=[], profile=[], errors={})
 
     def attempt(key, fn):
@@ -911,6 +920,12 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
             if h:
                 hand.append(dict(batch=B, steps=T, env_steps_per_s=B * T / h[0], first_call_s=h[1]))
                 log(f"hand-written 2-link B={B} T={T}: {B * T / h[0]:.3g}")
+            # robjax on the same arm without the divergence guard the hand loop lacks
+            u = attempt(f"unguarded planar2 B={B} T={T}",
+                        lambda: measure_rollout("planar2", "PD", "float32", B, T, cfg["repeats"], guard=False))
+            if u:
+                res["unguarded"].append(u)
+                log(f"robjax 2-link, state_bound=None, B={B} T={T}: {u['env_steps_per_s']:.3g}")
         res["baselines"]["hand_two_link"] = hand
         save(res)
     if "profile" in sections:
@@ -1020,12 +1035,12 @@ def merge(results: list[dict]) -> dict:
     """One result from several partial runs of the suite on the same device (e.g. sections
     split over calls): lists are concatenated, baselines and errors joined; the ratios are
     recomputed over the union."""
-    out = dict(results[0], rollouts=[], mjx=[], fused=[], gradients=[], compile=[], memory=[], profile=[],
+    out = dict(results[0], rollouts=[], unguarded=[], mjx=[], fused=[], gradients=[], compile=[], memory=[], profile=[],
                baselines={}, errors={}, sections=[])
     for r in results:
         if r["env"]["device"] != out["env"]["device"]:
             raise ValueError(f"merge: results from different devices ({r['env']['device']} and {out['env']['device']})")
-        for key in ("rollouts", "mjx", "fused", "gradients", "compile", "memory", "profile", "sections"):
+        for key in ("rollouts", "unguarded", "mjx", "fused", "gradients", "compile", "memory", "profile", "sections"):
             out[key] += r.get(key, [])
         out["baselines"].update({k: v for k, v in r["baselines"].items() if v is not None})
         out["errors"].update(r["errors"])

@@ -110,7 +110,7 @@ def bias(plant, q, qd):
     """n(q, qd) = C(q, qd) qd + g(q) + f(qd): the torque needed at zero acceleration."""
     q, qd = _v(plant, "q", q), _v(plant, "qd", qd)
     if _chain(plant):
-        return _unrolled.bias_rigid(plant, q, qd) + plant.friction(qd)
+        return _unrolled.bias_rigid(plant, q, qd) + _unrolled.friction_array(plant, qd)
     return plant.rigid_inverse_dynamics(q, qd, jnp.zeros_like(qd)) + plant.friction(qd)
 
 
@@ -118,7 +118,7 @@ def inverse_dynamics(plant, q, qd, qdd):
     """tau = M(q) qdd + C(q, qd) qd + g(q) + f(qd) (recursive Newton-Euler for chains)."""
     q, qd, qdd = _v(plant, "q", q), _v(plant, "qd", qd), _v(plant, "qdd", qdd)
     if _chain(plant):
-        return _unrolled.rigid_inverse_dynamics(plant, q, qd, qdd) + plant.friction(qd)
+        return _unrolled.rigid_inverse_dynamics(plant, q, qd, qdd) + _unrolled.friction_array(plant, qd)
     return plant.rigid_inverse_dynamics(q, qd, qdd) + plant.friction(qd)
 
 

@@ -20,7 +20,7 @@ Divergence.  A rollout *diverges* when a state becomes non-finite or |q| or |q'|
 plant state is held at its last bounded value (``jnp.where``; the integrator is only ever
 fed bounded states, so values and gradients stay finite) and ``Trajectory.diverged`` is
 True for that rollout (one flag per sample under ``vmap``; :func:`divergence_report`).
-Called outside a trace, :func:`simulate` and :data:`simulate_jit` warn (``RuntimeWarning``).
+``state_bound=None`` turns the guard off (the hand-written loop's cost).  Called outside a trace, :func:`simulate` and :data:`simulate_jit` warn (``RuntimeWarning``).
 """
 from __future__ import annotations
 
@@ -275,9 +275,24 @@ def within_bound(q, qd, bound):
 def guarded_step(bad, old, new, bound):
     """Accept the step ``new`` = (q, qd, ...) unless the rollout has diverged (``bad``) or
     ``new`` leaves the bound; then hold ``old``.  Returns (state, bad).  ``old`` is always a
-    bounded state, so the discarded branch is finite and its zero cotangent stays zero."""
+    bounded state, so the discarded branch is finite and its zero cotangent stays zero.
+    ``bound=None`` (``state_bound=None``): no guard, ``new`` is taken as it is."""
+    if bound is None:
+        return new, bad
     bad = bad | ~within_bound(new[0], new[1], bound)
     return jax.tree.map(lambda o, x: jnp.where(bad, o, x), old, new), bad
+
+
+def rollout_bound(state_bound, dtype):
+    """The guard's bound as an array of ``dtype``, or None for ``state_bound=None`` (no guard)."""
+    return None if state_bound is None else jnp.asarray(state_bound, dtype)
+
+
+def diverged_flag(bad, q, qd, bound):
+    """``Trajectory.diverged``: the guard's flag; unguarded (``bound`` None) a final state
+    (q, qd) that is not finite or exceeds :data:`DEFAULT_STATE_BOUND` (inf and NaN persist
+    through the dynamics once they appear)."""
+    return bad if bound is not None else ~within_bound(q, qd, DEFAULT_STATE_BOUND)
 
 
 def apply_law(law, gains, state, meas, reference, limit, q, qd):
@@ -307,6 +322,27 @@ def scan_periods(control_period, carry, xs, steps: int, checkpoint_every: int | 
     xs = jax.tree.map(lambda x: x.reshape((-1, checkpoint_every) + x.shape[1:]), xs)
     carry, rec = jax.lax.scan(segment, carry, xs)
     return carry, jax.tree.map(lambda x: x.reshape((steps,) + x.shape[2:]), rec)
+
+
+def end_state_record(record, q, qd):
+    """:func:`apply_law`'s record with the period's end state (q, qd) in place of its start
+    state; :func:`start_state_record` shifts the stacked records back.  A loop that stores
+    the carry it is about to overwrite makes XLA copy that carry every iteration (2-link PD,
+    batch 16, 2 CPU cores: 1.03 -> 0.97 us per step)."""
+    t, _, _, tau, tau_cmd, r, log = record
+    return t, q, qd, tau, tau_cmd, r, log
+
+
+def start_states(x0, x_end):
+    """The states at the start of each period from the initial state and the (T, ...) end
+    states: [x0, x_end[0], ..., x_end[T-2]]."""
+    return jnp.concatenate([x0[None], x_end[:-1]], axis=0)
+
+
+def start_state_record(rec, q0, qd0):
+    """Stacked :func:`end_state_record` records with the start states restored."""
+    t, q_end, qd_end, tau, tau_cmd, r, log = rec
+    return t, start_states(q0, q_end), start_states(qd0, qd_end), tau, tau_cmd, r, log
 
 
 def to_trajectory(record, record_every: int, actuator_state=None, contact_wrench=None,
@@ -407,7 +443,10 @@ def simulate(
       law_state: initial controller state (default ``law.init(gains, measurement at t=0)``).
       state_bound: |q| or |qd| above it (or a non-finite state) is divergence: the state is
         held from there and ``Trajectory.diverged`` set (default 1e6; ``jnp.inf`` keeps only
-        the finiteness test).
+        the finiteness test).  ``None``: no guard (the hand-written loop's cost: on 2 CPU
+        cores the 2-link PD step at batch 16 takes half the time); a diverging rollout then
+        runs into inf / NaN, and ``diverged`` flags a final state that is non-finite or
+        beyond the default bound.
       unroll: control periods per loop iteration of the scan (``lax.scan(unroll=...)``):
         same numbers, fewer kernel launches per step on a GPU, longer compile.
 
@@ -432,7 +471,7 @@ def simulate(
     if torque_limit is not None and not isinstance(torque_limit, jax.core.Tracer) \
             and np.any(np.asarray(torque_limit) <= 0):
         raise ValueError(f"torque_limit must be positive, got {torque_limit}")
-    bound = jnp.asarray(jnp.inf if state_bound is None else state_bound, dtype)
+    bound = rollout_bound(state_bound, dtype)
 
     if environment is not None:
         from robjax.environment import contact_wrench_and_torque
@@ -495,7 +534,7 @@ def simulate(
         else:
             c, _ = jax.lax.scan(substep, c, d_period)
         q, qd, cur, bad = c
-        return (q, qd, s_new, cur, bad), record
+        return (q, qd, s_new, cur, bad), (end_state_record(record[0], q, qd), cur, record[2])
 
     if law_state is None:
         law_state = law.init(gains, measure(0, q0, qd0))
@@ -506,7 +545,10 @@ def simulate(
         raise ValueError(f"unroll must be a positive int, got {unroll!r}")
     final, (rec, cur, force) = scan_periods(control_period, carry, (jnp.arange(steps), dist), steps,
                                             checkpoint_every, unroll)
-    traj = to_trajectory(rec, record_every, cur if actuator is not None else None, force, final[-1])
+    rec = start_state_record(rec, carry[0], carry[1])
+    cur = start_states(carry[3], cur)
+    traj = to_trajectory(rec, record_every, cur if actuator is not None else None, force,
+                         diverged_flag(final[-1], final[0], final[1], bound))
     warn_if_diverged(traj, "simulate")
     return traj
 

@@ -18,6 +18,8 @@ def test_quick_bench_schema(tmp_path):
     assert res["ratios"], "no ratio computed"
     names = " ".join(r["name"] for r in res["ratios"])
     assert "hand-written" in names and "reverse-mode" in names and "robjax-tune job" in names
+    assert "state_bound=None" in names  # the unguarded rollout beside the hand loop
+    assert res["unguarded"] and all(not r["guarded"] and r["env_steps_per_s"] > 0 for r in res["unguarded"])
     job = res["job"]  # the tiny default job, cold then warm compilation cache, in fresh processes
     assert set(job["cold"]["iterations_s"]) == {"computed_torque", "pid"}
     assert 0 < job["cold"]["job_s"] < job["cold"]["process_s"] and job["warm"]["precompile_s"] > 0

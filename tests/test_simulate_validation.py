@@ -137,6 +137,26 @@ def test_state_bound_option_sets_the_divergence_threshold():
     assert bool(tight.diverged) and np.abs(tight.q).max() <= 1e-3
 
 
+def test_unguarded_rollout_equals_the_guarded_one_until_it_diverges():
+    """state_bound=None drops the guard: the same numbers and gradient for a stable loop,
+    an unbounded state and the flag from the final state for a diverging one."""
+    def loss(kp, bound):
+        tr = simulate(single_joint(), PD(), PDGains(kp, 2.0), trajectory.step(1.0), X1,
+                      state_bound=bound, **STIFF)
+        return jnp.sum((tr.q_ref - tr.q) ** 2), tr
+
+    guarded = jax.jit(jax.value_and_grad(lambda kp: loss(kp, 1e6), has_aux=True))
+    free = jax.jit(jax.value_and_grad(lambda kp: loss(kp, None), has_aux=True))
+    (v0, tr0), g0 = guarded(20.0)
+    (v1, tr1), g1 = free(20.0)
+    np.testing.assert_array_equal(tr1.q, tr0.q)
+    assert float(v1) == float(v0) and float(g1) == float(g0) and not bool(tr1.diverged)
+    (_, tr), _ = free(1e6)
+    assert bool(tr.diverged) and np.abs(tr.q).max() > 1e6  # not held: the guard is off
+    trs = jax.vmap(lambda kp: loss(kp, None)[1])(jnp.array([20.0, 1e6]))
+    np.testing.assert_array_equal(trs.diverged, [False, True])
+
+
 def test_batch_with_one_diverging_sample_has_finite_gradient_and_report():
     kps = jnp.array([20.0, 1e6, 40.0])
 

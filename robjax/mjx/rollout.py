@@ -23,7 +23,8 @@ from robjax import _carry
 from robjax.control.protocol import Measurement
 from robjax.mjx.plant import MjxPlant, with_options
 from robjax.simulate import (DEFAULT_STATE_BOUND, Trajectory, apply_law, check_horizon, check_rollout,
-                             guarded_step, jit_rollout, scan_periods, to_trajectory, warn_if_diverged)
+                             diverged_flag, end_state_record, guarded_step, jit_rollout, rollout_bound,
+                             scan_periods, start_state_record, to_trajectory, warn_if_diverged)
 
 
 def simulate_mjx(
@@ -60,7 +61,7 @@ def simulate_mjx(
     if torque_limit is not None and not isinstance(torque_limit, jax.core.Tracer) \
             and np.any(np.asarray(torque_limit) <= 0):
         raise ValueError(f"torque_limit must be positive, got {torque_limit}")
-    bound = jnp.asarray(jnp.inf if state_bound is None else state_bound, dtype)
+    bound = rollout_bound(state_bound, dtype)
 
     def measure(k, q, qd):
         return Measurement(t=k * (dt * control_every), q=q, qd=qd)
@@ -77,13 +78,14 @@ def simulate_mjx(
             return (q, qd, bad), None
 
         (q, qd, bad), _ = jax.lax.scan(substep, (q, qd, bad), None, length=control_every)
-        return (q, qd, s_new, bad), record
+        return (q, qd, s_new, bad), end_state_record(record, q, qd)
 
     if law_state is None:
         law_state = law.init(gains, measure(0, q0, qd0))
     carry = _carry.like((q0, qd0, law_state, jnp.asarray(False)), (plant, law, gains, reference, x0, limit))
     final, rec = scan_periods(control_period, carry, jnp.arange(steps), steps, checkpoint_every, unroll)
-    traj = to_trajectory(rec, record_every, diverged=final[-1])
+    rec = start_state_record(rec, carry[0], carry[1])
+    traj = to_trajectory(rec, record_every, diverged=diverged_flag(final[-1], final[0], final[1], bound))
     warn_if_diverged(traj, "simulate_mjx")
     return traj
 

@@ -329,14 +329,40 @@ def mass_matrix_and_bias(chain, q, qd):
     return materialize((crba(links, kin), rnea(links, a0, kin, _split(qd, n), [0.0] * n)), q[0])
 
 
+def friction(chain, qd):
+    """``chain.friction(qd)`` (viscous f_v qd plus the smoothed Coulomb term of
+    :mod:`robjax.plants.chain`) as one scalar per joint.  With concrete friction parameters
+    each joint's terms are written out and the zero ones pruned: XLA may not drop tanh(.) * 0
+    (IEEE), so a frictionless arm would still pay one tanh per joint and step."""
+    n = chain.dof
+    _, fv, fc = chain._joint_side_motor()
+    fv, fc, w = _leaf(fv), _leaf(fc), _leaf(chain.coulomb_width)
+    if not all(isinstance(x, np.ndarray) for x in (fv, fc, w)):
+        f = chain.friction(qd)
+        return [f[i] for i in range(n)]
+    out = []
+    for i in range(n):
+        f = s.mul(s.constant(float(fv[i])), qd[i])
+        odd, even = 0.5 * (fc[i, 0] - fc[i, 1]), 0.5 * (fc[i, 0] + fc[i, 1])
+        if odd or even:
+            t = jnp.tanh(qd[i] / float(w))
+            f = s.add(f, s.mul(t, s.add(s.constant(float(odd)), s.mul(s.constant(float(even)), t))))
+        out.append(f)
+    return out
+
+
+def friction_array(chain, qd):
+    """:func:`friction` as an (n,) array."""
+    return pack(friction(chain, qd), _dtype(chain, qd), by_column=False)
+
+
 # ---------------------------------------------------------------- forward dynamics
 def _fd_primal(chain, q, qd, tau):
     """qdd = M^-1 (tau - n) and the LDL^T factors of M."""
     from robjax import _ldlt
 
     M, n_rigid = mass_matrix_and_bias(chain, q, qd)
-    rhs = tau - chain.friction(qd)
-    b = [rhs[i] - n_i for i, n_i in enumerate(n_rigid)]
+    b = [s.sub(s.sub(tau[i], f_i), n_i) for i, (f_i, n_i) in enumerate(zip(friction(chain, qd), n_rigid))]
     L, Dinv = _ldlt.ldlt_factor_scalars(M)
     dtype = jnp.result_type(q, qd, tau, chain.mass)
     return pack(_ldlt.ldlt_solve_factored(L, Dinv, b), dtype, by_column=False), (L, Dinv, dtype)
@@ -355,7 +381,7 @@ def _fd_tangent(chain, q, qd, d_params, dq, dqd, dtau, qdd, factors):
     L, Dinv, dtype = factors
 
     def inv_dyn(p, a, b):
-        return rigid_inverse_dynamics(p, a, b, qdd) + p.friction(b)
+        return rigid_inverse_dynamics(p, a, b, qdd) + friction_array(p, b)
 
     if d_params is None:
         d_id = jax.jvp(lambda a, b: inv_dyn(chain, a, b), (q, qd), (dq, dqd))[1]
