@@ -920,7 +920,12 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
             if h:
                 hand.append(dict(batch=B, steps=T, env_steps_per_s=B * T / h[0], first_call_s=h[1]))
                 log(f"hand-written 2-link B={B} T={T}: {B * T / h[0]:.3g}")
-            # robjax on the same arm without the divergence guard the hand loop lacks
+            # robjax on the same arm, with the divergence guard (the default) and without it
+            # (the hand loop has none), timed right after the hand loop
+            if not _find(res["rollouts"], robot="planar2", law="PD", dtype="float32", batch=B, steps=T, fast_path=True):
+                r = rollout(f"rollout planar2 PD float32 {B} T={T}", "planar2", "PD", "float32", B, T, cfg["repeats"])
+                if r:
+                    log(f"robjax 2-link (guarded) B={B} T={T}: {r['env_steps_per_s']:.3g}")
             u = attempt(f"unguarded planar2 B={B} T={T}",
                         lambda: measure_rollout("planar2", "PD", "float32", B, T, cfg["repeats"], guard=False))
             if u:
@@ -968,6 +973,8 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
             save(res)
     if "extra" in sections:
         for robot, law, dt, B, T in cfg["extra"]:
+            if _find(res["rollouts"], robot=robot, law=law, dtype=dt, batch=B, steps=T, fast_path=True):
+                continue  # measured beside the hand-written loop
             r = rollout(f"rollout {robot} {law} {dt} {B} T={T}", robot, law, dt, B, T, cfg["repeats"])
             if r:
                 log(f"rollout {robot} {law} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g}")

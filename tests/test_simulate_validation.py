@@ -175,3 +175,21 @@ def test_batch_with_one_diverging_sample_has_finite_gradient_and_report():
     # the stable samples' gradients are those of the unbatched rollouts
     g0 = jax.jit(jax.grad(lambda k: loss(k)[0]))(kps[0])
     np.testing.assert_allclose(grads[0], g0, rtol=1e-12)
+
+
+def test_recorded_samples_are_the_start_states_of_their_periods():
+    """Trajectory sample k is the state at the start of period k (the loop records each
+    period's end state and shifts it back): q[0], qd[0] are x0 and sample k + 1 is one
+    semi-implicit Euler step of sample k under the torque recorded at k."""
+    from robjax import dynamics
+
+    plant = planar(2)
+    x0 = (jnp.array([0.3, -0.2]), jnp.array([0.1, 0.0]))
+    tr = simulate(plant, PD(), PDGains(jnp.full(2, 50.0), jnp.full(2, 5.0)),
+                  trajectory.setpoint(jnp.array([0.5, 0.1])), x0, dt=1e-3, steps=6, integrator="euler")
+    np.testing.assert_array_equal(tr.q[0], x0[0])
+    np.testing.assert_array_equal(tr.qd[0], x0[1])
+    qdd = jax.vmap(lambda q, qd, tau: dynamics.forward_dynamics(plant, q, qd, tau))(tr.q[:-1], tr.qd[:-1], tr.tau[:-1])
+    qd_next = tr.qd[:-1] + 1e-3 * qdd
+    np.testing.assert_allclose(tr.qd[1:], qd_next, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(tr.q[1:], tr.q[:-1] + 1e-3 * qd_next, rtol=0, atol=1e-14)
