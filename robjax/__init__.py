@@ -10,6 +10,10 @@
 """
 import importlib as _importlib
 
+from robjax import _xla_flags
+
+_xla_flags.add_cpu_flags()  # before JAX starts a backend (robjax._xla_flags)
+
 __version__ = "0.1.0"
 
 _SUBMODULES = (
