@@ -42,8 +42,9 @@ def _mark(x, true, anchor):
 @_mark.defjvp
 def _mark_jvp(primals, tangents):
     """x's tangent, written as select(true, dx, d anchor): linear in the anchor's tangent, so
-    it is no symbolic zero whenever the anchor has one (an instantiated zero is still folded
-    to one), yet exactly dx, and the anchor's cotangent exactly zero (a select, not 0 *)."""
+    it is no symbolic zero whenever the anchor has one (JAX folds a zero tangent that reads no
+    input tangent back to a symbolic zero), yet exactly dx, and the anchor's cotangent
+    exactly zero (a select, not 0 *)."""
     x, true, anchor = primals
     dx, _, da = tangents
     return jnp.where(true, x, x), jnp.where(true, dx, jnp.broadcast_to(da.astype(dx.dtype), dx.shape))

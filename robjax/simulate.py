@@ -20,7 +20,8 @@ Divergence.  A rollout *diverges* when a state becomes non-finite or |q| or |q'|
 plant state is held at its last bounded value (``jnp.where``; the integrator is only ever
 fed bounded states, so values and gradients stay finite) and ``Trajectory.diverged`` is
 True for that rollout (one flag per sample under ``vmap``; :func:`divergence_report`).
-``state_bound=None`` turns the guard off (the hand-written loop's cost).  Called outside a trace, :func:`simulate` and :data:`simulate_jit` warn (``RuntimeWarning``).
+``state_bound=None`` turns the guard off (the hand-written loop's cost).  Called outside a
+trace, :func:`simulate` and :data:`simulate_jit` warn (``RuntimeWarning``).
 """
 from __future__ import annotations
 
