@@ -296,6 +296,14 @@ def diverged_flag(bad, q, qd, bound):
     return bad if bound is not None else ~within_bound(q, qd, DEFAULT_STATE_BOUND)
 
 
+REMAT_LAW = True
+"""``simulate`` recomputes the control law in the backward pass (``jax.checkpoint``) instead of
+storing its intermediates: a model-based law (computed torque: M(q) and the bias terms,
+unrolled) otherwise stores some 80 small arrays per period, each a kernel in the reverse
+pass's forward loop.  Default job, computed torque on the RX-60, 2 CPU cores: reverse
+launches 110k -> 92k, loss + gradient 43.8 -> 38.2 ms; PID unchanged."""
+
+
 def apply_law(law, gains, state, meas, reference, limit, q, qd):
     """One control instant: the reference at ``meas.t`` (broadcast to (n,)), the law's command
     from the (possibly noisy) measurement, the limit.  Returns (tau applied, new law state,
@@ -504,7 +512,8 @@ def simulate(
         k, d_period = xs
         q, qd, s, cur, bad = carry
         meas = measure(k, q, qd)
-        tau, s_new, record = apply_law(law, gains, s, meas, reference, limit, q, qd)
+        tau, s_new, record = (jax.checkpoint(apply_law, static_argnums=(0,)) if REMAT_LAW else apply_law)(
+            law, gains, s, meas, reference, limit, q, qd)
         record = (record, cur, meas.force)
 
         def substep(c, d):

@@ -193,3 +193,38 @@ def test_recorded_samples_are_the_start_states_of_their_periods():
     qd_next = tr.qd[:-1] + 1e-3 * qdd
     np.testing.assert_allclose(tr.qd[1:], qd_next, rtol=0, atol=1e-14)
     np.testing.assert_allclose(tr.q[1:], tr.q[:-1] + 1e-3 * qd_next, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("which", ["computed_torque", "slotine_li"])
+def test_law_recomputed_in_the_backward_pass_gives_the_stored_gradient(which, monkeypatch):
+    """simulate wraps the law in jax.checkpoint (REMAT_LAW): the reverse pass recomputes a
+    model-based law instead of storing its intermediates.  Values and gradients (gains and
+    plant parameters) equal those of the stored law, for a stateless model-based law and a
+    stateful adaptive one."""
+    import robjax.simulate as sim_mod
+    from robjax.control import ComputedTorque, SlotineLiGains, slotine_li
+
+    dt = 1e-3
+    if which == "computed_torque":
+        plant, ref, x0 = planar(2), trajectory.step(jnp.array([0.4, -0.3])), (jnp.zeros(2), jnp.zeros(2))
+        law = lambda m: ComputedTorque(m)  # noqa: E731
+        gains = PDGains(jnp.array([36.0, 49.0]), jnp.array([12.0, 14.0]))
+    else:
+        plant, ref, x0 = single_joint(), trajectory.step(0.5), X1
+        law = lambda m: slotine_li(m, dt)  # noqa: E731
+        gains = SlotineLiGains(lam=jnp.asarray(5.0), kd=jnp.asarray(5.0), gamma=jnp.asarray([0.5] * 3))
+
+    def loss(g, scale):
+        model = jax.tree.map(lambda x: x * scale, plant)  # the law's model parameters
+        tr = simulate(plant, law(model), g, ref, x0, dt=dt, steps=30)
+        return jnp.sum((tr.q_ref - tr.q) ** 2) + 1e-6 * jnp.sum(tr.tau ** 2)
+
+    out = {}
+    for flag in (True, False):
+        monkeypatch.setattr(sim_mod, "REMAT_LAW", flag)
+        out[flag] = jax.jit(jax.value_and_grad(lambda g, s: loss(g, s), argnums=(0, 1)))(gains, 1.1)
+    (v1, g1), (v0, g0) = out[True], out[False]
+    assert float(v1) == pytest.approx(float(v0), rel=1e-13)
+    for a, b in zip(jax.tree.leaves(g1), jax.tree.leaves(g0)):
+        np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-14)
+    assert any(float(jnp.max(jnp.abs(x))) > 0 for x in jax.tree.leaves(g1[0]))
