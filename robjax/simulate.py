@@ -512,8 +512,10 @@ def simulate(
         k, d_period = xs
         q, qd, s, cur, bad = carry
         meas = measure(k, q, qd)
-        tau, s_new, record = (jax.checkpoint(apply_law, static_argnums=(0,)) if REMAT_LAW else apply_law)(
-            law, gains, s, meas, reference, limit, q, qd)
+        def law_now(gains, s, meas, q, qd):  # the reference may be a function: closed over
+            return apply_law(law, gains, s, meas, reference, limit, q, qd)
+
+        tau, s_new, record = (jax.checkpoint(law_now) if REMAT_LAW else law_now)(gains, s, meas, q, qd)
         record = (record, cur, meas.force)
 
         def substep(c, d):

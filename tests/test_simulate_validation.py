@@ -200,13 +200,14 @@ def test_law_recomputed_in_the_backward_pass_gives_the_stored_gradient(which, mo
     """simulate wraps the law in jax.checkpoint (REMAT_LAW): the reverse pass recomputes a
     model-based law instead of storing its intermediates.  Values and gradients (gains and
     plant parameters) equal those of the stored law, for a stateless model-based law and a
-    stateful adaptive one."""
+    stateful adaptive one; a reference that is a plain function."""
     import robjax.simulate as sim_mod
     from robjax.control import ComputedTorque, SlotineLiGains, slotine_li
 
     dt = 1e-3
     if which == "computed_torque":
-        plant, ref, x0 = planar(2), trajectory.step(jnp.array([0.4, -0.3])), (jnp.zeros(2), jnp.zeros(2))
+        step = trajectory.step(jnp.array([0.4, -0.3]))
+        plant, ref, x0 = planar(2), lambda t: step(t), (jnp.zeros(2), jnp.zeros(2))  # a plain function
         law = lambda m: ComputedTorque(m)  # noqa: E731
         gains = PDGains(jnp.array([36.0, 49.0]), jnp.array([12.0, 14.0]))
     else:
