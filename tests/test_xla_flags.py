@@ -45,3 +45,14 @@ def test_recording_loop_gives_the_same_numbers_with_and_without_region_analysis(
     outs = [lowered.compile(compiler_options={key: v})(x) for v in (False, True)]
     for a, b in zip(jax.tree.leaves(outs[0]), jax.tree.leaves(outs[1])):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_flag_this_jaxlib_does_not_name_is_never_added(monkeypatch):
+    """XLA aborts on an unknown flag at backend start: a jaxlib that lacks one is left alone."""
+    monkeypatch.setattr(_xla_flags, "_backend_started", lambda: False)
+    assert _xla_flags._jaxlib_knows(FLAG)  # the jaxlib this suite runs on has it
+    assert not _xla_flags._jaxlib_knows("--xla_cpu_no_such_flag_in_any_jaxlib=true")
+    monkeypatch.setattr(_xla_flags, "CPU_FLAGS", (FLAG, "--xla_cpu_no_such_flag_in_any_jaxlib=true"))
+    env = {}
+    assert _xla_flags.add_cpu_flags(env) == [FLAG] and env["XLA_FLAGS"] == FLAG
+    assert _xla_flags.add_cpu_flags({}, known=lambda f: False) == []
