@@ -10,10 +10,10 @@
 #                                                      batch, also with CUDA-graph while loops, and
 #                                                      the default robjax-tune job (~450 s)
 #   bash experiments/gpu_session.sh OUT_DIR gradients_short   the same without the job (~340 s)
-#   bash experiments/gpu_session.sh OUT_DIR refresh    every GPU section of issue 13 at the current
+#   bash experiments/gpu_session.sh OUT_DIR refresh    the GPU targets of issue 13 at the current
 #                                                      code in one bench run, then the gradients
 #                                                      with CUDA-graph while loops, the reverse pass against
-#                                                      scan unrolling (~360 s)
+#                                                      scan unrolling (~290 s)
 set -u
 OUT=${1:?usage: gpu_session.sh OUT_DIR [followup]}
 MODE=${2:-all}
@@ -25,10 +25,10 @@ python3 -c "import jax, mujoco, optax; print(jax.__version__, jax.devices(), muj
 python3 -c "import robjax, jax; jax.numpy.ones(1).block_until_ready(); print('robjax XLA_FLAGS ok')" 2>&1 | tail -2 | tee -a "$OUT/gpu.txt" \
   | grep -q "flags ok" || { export ROBJAX_KEEP_XLA_FLAGS=1; echo "XLA flag refused: ROBJAX_KEEP_XLA_FLAGS=1" | tee -a "$OUT/gpu.txt"; }
 if [ "$MODE" = refresh ]; then
-  timeout 240 python3 -m robjax.bench --sections hand,profile,mjx,extra,fused,gradients,compile --budget-s 195 --out "$OUT" --tag gpu5
+  timeout 185 python3 -m robjax.bench --sections hand,mjx,extra,fused,gradients --budget-s 150 --out "$OUT" --tag gpu5
   XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
-    timeout 60 python3 -m robjax.bench --sections gradients --budget-s 45 --out "$OUT" --tag gpu5_cmdbuf
-  timeout 40 python3 experiments/reverse_unroll.py --out "$OUT" --cases "planar2:1,4,10" | tee "$OUT/reverse_unroll.txt"
+    timeout 50 python3 -m robjax.bench --sections gradients --budget-s 38 --out "$OUT" --tag gpu5_cmdbuf
+  timeout 30 python3 experiments/reverse_unroll.py --out "$OUT" --cases "planar2:1,10" | tee "$OUT/reverse_unroll.txt"
 elif [ "$MODE" = gradients ] || [ "$MODE" = gradients_short ]; then
   # issue 13: the tuner's gradient modes; the same with XLA's command buffers (CUDA graphs) for
   # while loops, which take the per-kernel launch out of every loop iteration; the default job
