@@ -25,7 +25,8 @@ python3 -c "import jax, mujoco, optax; print(jax.__version__, jax.devices(), muj
 python3 -c "import robjax, jax; jax.numpy.ones(1).block_until_ready(); print('robjax XLA_FLAGS ok')" 2>&1 | tail -2 | tee -a "$OUT/gpu.txt" \
   | grep -q "flags ok" || { export ROBJAX_KEEP_XLA_FLAGS=1; echo "XLA flag refused: ROBJAX_KEEP_XLA_FLAGS=1" | tee -a "$OUT/gpu.txt"; }
 if [ "$MODE" = refresh ]; then
-  timeout 185 python3 -m robjax.bench --sections hand,mjx,extra,fused,gradients --budget-s 150 --out "$OUT" --tag gpu5
+  timeout 100 python3 -m robjax.bench --sections gradients --budget-s 85 --out "$OUT" --tag gpu5_gradients
+  timeout 110 python3 -m robjax.bench --sections hand,mjx,extra,fused --budget-s 90 --out "$OUT" --tag gpu5
   XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
     timeout 50 python3 -m robjax.bench --sections gradients --budget-s 38 --out "$OUT" --tag gpu5_cmdbuf
   timeout 30 python3 experiments/reverse_unroll.py --out "$OUT" --cases "planar2:1,10" | tee "$OUT/reverse_unroll.txt"
