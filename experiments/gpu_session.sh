@@ -14,6 +14,8 @@
 #                                                      code in one bench run, then the gradients
 #                                                      with CUDA-graph while loops, the reverse pass against
 #                                                      scan unrolling (~290 s)
+#   bash experiments/gpu_session.sh OUT_DIR minimal    the gradients, the hand loop, the whole-horizon
+#                                                      kernel (~200 s)
 set -u
 OUT=${1:?usage: gpu_session.sh OUT_DIR [followup]}
 MODE=${2:-all}
@@ -24,7 +26,12 @@ python3 -c "import jax, mujoco, optax; print(jax.__version__, jax.devices(), muj
 # import robjax adds an XLA:CPU flag to XLA_FLAGS (robjax._xla_flags): check that this jax knows it
 python3 -c "import robjax, jax; jax.numpy.ones(1).block_until_ready(); print('robjax XLA_FLAGS ok')" 2>&1 | tail -2 | tee -a "$OUT/gpu.txt" \
   | grep -q "flags ok" || { export ROBJAX_KEEP_XLA_FLAGS=1; echo "XLA flag refused: ROBJAX_KEEP_XLA_FLAGS=1" | tee -a "$OUT/gpu.txt"; }
-if [ "$MODE" = refresh ]; then
+if [ "$MODE" = minimal ]; then
+  # what a nearly spent device budget still affords: the gradients, then the hand loop and the
+  # whole-horizon kernel
+  timeout 95 python3 -m robjax.bench --sections gradients --budget-s 80 --out "$OUT" --tag gpu5_gradients
+  timeout 70 python3 -m robjax.bench --sections hand,fused --budget-s 50 --out "$OUT" --tag gpu5
+elif [ "$MODE" = refresh ]; then
   timeout 100 python3 -m robjax.bench --sections gradients --budget-s 85 --out "$OUT" --tag gpu5_gradients
   timeout 110 python3 -m robjax.bench --sections hand,mjx,extra,fused --budget-s 90 --out "$OUT" --tag gpu5
   XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
