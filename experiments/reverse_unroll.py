@@ -12,36 +12,16 @@ several calls after the first), their ratio and the ratio to the U = 1 forward.
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import os
 
 
 def measure(robot, B, steps, unroll, repeats=5):
     import jax
-    import jax.numpy as jnp
 
     from robjax import bench
-    from robjax.control import PD, PDGains
-    from robjax.simulate import simulate
 
-    dtype = jnp.float32
-    plant = bench._robot(robot, dtype)
-    n = plant.dof
-    _, ref = bench._setpoint(n, dtype)
-    q0s = bench._q0(B, n, dtype)
-    sim = functools.partial(simulate, unroll=unroll)
-
-    def loss(scale):
-        gains = PDGains(jnp.full(n, 100.0, dtype) * scale[0], jnp.full(n, 20.0, dtype) * scale[1])
-
-        def one(q0):
-            tr = sim(plant, PD(), gains, ref, (q0, jnp.zeros(n, dtype)), dt=bench.DT, steps=steps, integrator="euler")
-            return jnp.sum((tr.q_ref - tr.q) ** 2) * bench.DT
-
-        return jnp.mean(jax.vmap(one)(q0s))
-
-    s0 = jnp.ones(2, dtype)
+    loss, s0 = bench._tuning(robot, B, steps, unroll=unroll)
     out = dict(robot=robot, batch=B, steps=steps, unroll=unroll)
     for key, fn in (("forward", jax.jit(loss)), ("reverse", jax.jit(jax.value_and_grad(loss)))):
         best, first = bench._timeit(fn, s0, repeats=repeats)

@@ -402,9 +402,9 @@ def measure_mjx(robot, dtype_name, B, steps, repeats):
 
 
 # ----------------------------------------------------------------------------- gradients
-def _tuning(robot, B, steps, checkpoint_every=None, dtype_name="float32"):
+def _tuning(robot, B, steps, checkpoint_every=None, dtype_name="float32", unroll=1):
     """(loss(gains scale (2,)), scale0): mean ISE over a batch of rollouts, PD gains
-    kp = s0 * 100, kd = s1 * 20."""
+    kp = s0 * 100, kd = s1 * 20 (``unroll``: ``simulate``'s periods per loop iteration)."""
     import jax
     import jax.numpy as jnp
 
@@ -422,7 +422,7 @@ def _tuning(robot, B, steps, checkpoint_every=None, dtype_name="float32"):
 
         def one(q0):
             tr = simulate(plant, PD(), gains, ref, (q0, jnp.zeros(n, dtype)), dt=DT, steps=steps,
-                          integrator="euler", checkpoint_every=checkpoint_every)
+                          integrator="euler", checkpoint_every=checkpoint_every, unroll=unroll)
             return jnp.sum((tr.q_ref - tr.q) ** 2) * DT
 
         return jnp.mean(jax.vmap(one)(q0s))
