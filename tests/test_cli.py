@@ -74,6 +74,8 @@ def _bad_cases(tmp_path):
         ([tiny, "--uncertainty", "M=scale:1.3:0.7", "--out", out], "uncertainty"),
         ([tiny, "--uncertainty", "M=scale:0:2", "--out", out], "uncertainty"),  # reaches 0
         ([tiny, "--uncertainty", "link_mass=scale:0.7:1.3", "--out", out], "uncertainty"),  # not a field
+        ([tiny, "--plant", "planar2", "--backend", "mjx", "--uncertainty", "a=scale:0.9:1.1", "--out", out],
+         "uncertainty"),  # a DH length: no MJX counterpart
         ([tiny, "--devices", "64", "--out", out], "devices"),
         ([w("q.toml", TINY.format(iters=2).replace("q0 = 0.0", "q0 = [0.0, 1.0]")), "--out", out], "trajectory.q0"),
         ([str(tmp_path / "missing.toml")], "no such file"),

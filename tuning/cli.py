@@ -197,6 +197,24 @@ def _joint_vector(key, v, n):
     return jnp.full((n,), float(v))
 
 
+def mjx_uncertainty(nominal, spec):
+    """The problem's uncertainty on the MJX backend: ``(mjx plant, key, n) -> (batch, in_axes)``,
+    the MJX models of the analytic samples ``robjax.uncertainty.sample(nominal, spec, key, n)``
+    (:func:`robjax.mjx.samples.sample_plants`: the same robots as the analytic backend's).
+    A field or noise MJX does not model raises ConfigError."""
+    from robjax import uncertainty as unc
+    from robjax.mjx.samples import check_fields, sample_plants
+
+    if spec.noise is not None:
+        raise ConfigError("uncertainty: sensor noise is not simulated on backend 'mjx'; drop the noise term "
+                          "or use backend = 'analytic'")
+    try:
+        check_fields(nominal, unc.perturbed_fields(spec))
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{' '.join(str(e).split())} (backend 'mjx')") from None
+    return lambda mplant, key, n: sample_plants(mplant, nominal, spec, key, n)
+
+
 def build_problem(cfg: dict, controller: str, *, n_train=None, n_heldout=None, uncertainty=None):
     """The tuning.Problem of one controller of a robjax-tune configuration (bad values raise
     ConfigError naming the key)."""
@@ -224,21 +242,21 @@ def build_problem(cfg: dict, controller: str, *, n_train=None, n_heldout=None, u
     n_train = cfg["samples"] if n_train is None else n_train
     n_heldout = cfg["heldout"] if n_heldout is None else n_heldout
     backend = cfg["backend"]
-    true_plant = plant
+    true_plant, samples = plant, spec
     if backend == "mjx":
-        if spec is not None:
-            raise ConfigError("backend: 'mjx' runs the nominal plant only here; set uncertainty = 'none'")
         try:
             from robjax.mjx import load_model
             true_plant = load_model(cfg["plant"])
         except Exception as e:  # noqa: BLE001 - no shipped MJCF for this plant
             raise ConfigError(f"backend: no MJX model for plant {cfg['plant']!r} ({e})") from None
+        if spec is not None:
+            samples = mjx_uncertainty(plant, spec)
     t = cfg["tuning"]
     try:
         return tuning.Problem(
             plant=true_plant, law=make_law(controller, plant), tasks=task, dt=tr["dt"], steps=tr["steps"],
             goals=[goals.tracking(GOAL), goals.effort(weight=t["effort_weight"])],
-            uncertainty=spec, n_train=n_train, n_heldout=n_heldout, key_train=2 * cfg["seed"],
+            uncertainty=samples, n_train=n_train, n_heldout=n_heldout, key_train=2 * cfg["seed"],
             key_heldout=2 * cfg["seed"] + 1, risk=risk.cvar(t["risk_alpha"]), backend=backend,
             name=controller)
     except ValueError as e:

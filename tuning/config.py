@@ -18,7 +18,8 @@ offending key or flag; the command-line front ends turn it into exit status 2.
     out          output directory (created; default "out")                       --out
     resume       continue the checkpoints in ``out``                             --resume
     force        overwrite existing results in ``out``                           --force
-    backend      "analytic" | "mjx"                                              --backend
+    backend      "analytic" | "mjx" (the shipped MJCF; the uncertainty's samples  --backend
+                 become MJX models, robjax.mjx.samples: the same robots)
     devices      "all" (every local device) or a count: the sample axis is split  --devices
                  over them (robjax.sharding; any sample count, padded and masked)
     [trajectory] kind = "quintic", q0, qf (a number, broadcast, or one per joint, rad),

@@ -6,6 +6,8 @@ parameter variations.
 * :func:`to_mjcf`, :func:`model_path`, :func:`load_model` - :mod:`robjax.mjx.mjcf`
 * :func:`simulate_mjx` - :mod:`robjax.mjx.rollout`
 * :func:`batch_plant`, :func:`recompute_derived` - :mod:`robjax.mjx.randomize`
+* :func:`sample_plants`, :func:`sample_fields` - :mod:`robjax.mjx.samples` (the analytic
+  Monte Carlo samples of :func:`robjax.uncertainty.sample` as MJX models)
 
 Enable ``jax_enable_x64`` before building an MjxPlant for float64 (``mjx.put_model`` keeps
 the dtype of the moment).
@@ -28,6 +30,7 @@ from robjax.mjx.plant import (
 )
 from robjax.mjx.randomize import batch_plant, body_id, payload_mass, recompute_derived, scale_masses
 from robjax.mjx.rollout import simulate_mjx, simulate_mjx_jit
+from robjax.mjx.samples import sample_fields, sample_plants
 
 
 def load_model(name: str) -> MjxPlant:
@@ -38,6 +41,6 @@ def load_model(name: str) -> MjxPlant:
 __all__ = [
     "SHIPPED", "MjxPlant", "apply_overrides", "batch_plant", "body_id", "chain_to_mjcf",
     "from_mjmodel", "load_mjcf", "load_model", "mjx_plant", "model_path", "payload_mass",
-    "recompute_derived", "scale_masses", "simulate_mjx", "simulate_mjx_jit",
+    "recompute_derived", "sample_fields", "sample_plants", "scale_masses", "simulate_mjx", "simulate_mjx_jit",
     "single_joint_to_mjcf", "to_mjcf", "with_options",
 ]

@@ -158,17 +158,12 @@ def _footer(w, nu_joints):
     return out
 
 
-def chain_to_mjcf(chain, *, timestep: float = 1e-3, integrator: str = "Euler",
-                  coulomb: bool = False, name: str | None = None) -> str:
-    """MJCF of a :class:`robjax.plants.chain.SerialChain` (concrete parameters)."""
+def joint_frames(chain):
+    """(P, T): per joint the 4x4 numpy placement P_i of body i in link i-1's DH frame and the
+    fixed transform T_i from body i's frame to link i's DH frame (module docstring; concrete
+    kinematic parameters)."""
     g = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
-    n = chain.dof
     a, d, alpha, off, th = g(chain.a), g(chain.d), g(chain.alpha), g(chain.offset), g(chain.theta)
-    mass, com, inertia = g(chain.mass), g(chain.com), g(chain.inertia)
-    G = g(chain.gear_ratio)
-    armature, damping = G**2 * g(chain.motor_inertia), G**2 * g(chain.viscous)
-    fc = np.abs(G)[:, None] * g(chain.coulomb)
-    frictionloss = 0.5 * (fc[:, 0] - fc[:, 1]) if coulomb else np.zeros(n)
     std = chain.convention == "standard"
     P, T = [], []
     for i, jt in enumerate(chain.joint_types):
@@ -184,6 +179,20 @@ def chain_to_mjcf(chain, *, timestep: float = 1e-3, integrator: str = "Euler",
             dist = d[i] if jt == "R" else d[i] + off[i]
             P.append(_rx(alpha[i]) @ _tr(x=a[i]) @ rot @ _tr(z=dist))
             T.append(np.eye(4))
+    return P, T
+
+
+def chain_to_mjcf(chain, *, timestep: float = 1e-3, integrator: str = "Euler",
+                  coulomb: bool = False, name: str | None = None) -> str:
+    """MJCF of a :class:`robjax.plants.chain.SerialChain` (concrete parameters)."""
+    g = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
+    n = chain.dof
+    mass, com, inertia = g(chain.mass), g(chain.com), g(chain.inertia)
+    G = g(chain.gear_ratio)
+    armature, damping = G**2 * g(chain.motor_inertia), G**2 * g(chain.viscous)
+    fc = np.abs(G)[:, None] * g(chain.coulomb)
+    frictionloss = 0.5 * (fc[:, 0] - fc[:, 1]) if coulomb else np.zeros(n)
+    P, T = joint_frames(chain)
     w = _Writer()
     lines = _header(name or chain.name, g(chain.gravity_vector), timestep, integrator)
     parent_T = g(chain.base)

@@ -28,8 +28,10 @@ otherwise.  Its force is non-smooth at qd = 0 (stick/slip), so gradients are sub
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 
+import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
@@ -37,6 +39,21 @@ from mujoco import mjx
 
 from robjax.plants.base import Plant
 from robjax._pytree import pytree_dataclass, static_field
+
+def _compiled(method=None, *, static_argnames=()):
+    """The method compiled with the plant as a pytree argument (one program per model
+    structure and argument shapes, cached): called eagerly, MJX's pipeline would dispatch
+    op by op, hundreds of small programs (~15 s for one M(q) on a CPU).  Under an outer
+    ``jit`` / ``vmap`` / ``grad`` it is traced inline as before."""
+    if method is None:
+        return functools.partial(_compiled, static_argnames=static_argnames)
+    fn = jax.jit(method, static_argnames=static_argnames)
+
+    @functools.wraps(method)
+    def call(self, *args, **kwargs):
+        return fn(self, *args, **kwargs)
+    return call
+
 
 _INERTIA_PREFIX = "robjax_inertia_"
 _MASS_PREFIX = "robjax_mass_"
@@ -125,12 +142,14 @@ class MjxPlant(Plant):
         d = mjx.com_pos(m, d)
         return d
 
+    @_compiled
     def mass_matrix(self, q):
         """M(q) by MuJoCo's composite-rigid-body algorithm (``crb``), armature included."""
         m = self.model
         d = mjx.crb(m, self._position(q))
         return mjx.full_m(m, d)
 
+    @_compiled
     def _bias(self, q, qd):
         """MuJoCo's ``qfrc_bias`` = C(q, qd) qd + g(q) (``rne`` with zero acceleration)."""
         m = self.model
@@ -139,9 +158,11 @@ class MjxPlant(Plant):
         d = mjx.rne(m, d)
         return d.qfrc_bias
 
+    @_compiled
     def rigid_inverse_dynamics(self, q, qd, qdd):
         return self.mass_matrix(q) @ qdd + self._bias(q, qd)
 
+    @_compiled
     def gravity(self, q):
         return self._bias(q, jnp.zeros_like(q))
 
@@ -149,11 +170,13 @@ class MjxPlant(Plant):
         """Viscous joint friction ``dof_damping * qd`` (= -qfrc_passive without springs)."""
         return self.model.dof_damping * qd
 
+    @_compiled
     def potential_energy(self, q):
         """V = -sum_b m_b gravity . x_b (x_b: body centres of mass)."""
         d = self._position(q)
         return -jnp.sum(self.model.body_mass * (d.xipos @ self.model.opt.gravity))
 
+    @_compiled(static_argnames=("frame",))
     def forward_kinematics(self, q, frame: int = -1):
         """Pose (4 x 4) of the tool site (frame -1) or of MuJoCo body ``frame`` (0 = world)."""
         d = self._position(q)
@@ -166,11 +189,13 @@ class MjxPlant(Plant):
         return T.at[:3, :3].set(R).at[:3, 3].set(p)
 
     # ------------------------------------------------- MuJoCo's own solvers
+    @_compiled
     def inverse_dynamics_mjx(self, q, qd, qdd):
         """``mjx.inverse``'s qfrc_inverse = M qdd + qfrc_bias - qfrc_passive - qfrc_constraint."""
         d = self.data(q, qd).replace(qacc=jnp.asarray(qdd, self.model.body_mass.dtype))
         return mjx.inverse(self.model, d).qfrc_inverse
 
+    @_compiled
     def forward_dynamics_mjx(self, q, qd, tau):
         """qdd from ``mjx.forward`` with ``qfrc_applied = tau`` (constraints included)."""
         return mjx.forward(self.model, self.data(q, qd, tau)).qacc

@@ -25,6 +25,7 @@ MuJoCo compiled with the perturbed values; :func:`batch_plant` applies it by def
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -90,9 +91,20 @@ def batch_plant(plant: MjxPlant, fields: dict, *, derived: bool = True):
     none = jax.tree.map(lambda _: None, model)
     in_axes = dataclasses.replace(plant, model=none.tree_replace({k: 0 for k in axes_keys}))
     if derived:
-        given = dataclasses.replace(plant, model=none.tree_replace({k: 0 for k in reps}))
-        batched = jax.vmap(recompute_derived, in_axes=(given,), out_axes=in_axes)(batched)
+        batched = _recompute_batch(batched, names=tuple(sorted(reps)))
     return batched, in_axes
+
+
+@functools.partial(jax.jit, static_argnames=("names",))
+def _recompute_batch(batched: MjxPlant, names: tuple):
+    """:func:`recompute_derived` over a batch whose fields ``names`` carry the batch axis,
+    compiled once per structure and batch size (op by op, MJX's kinematics and CRBA under vmap
+    dispatch ~250 small programs, ~20 s on a CPU)."""
+    none = jax.tree.map(lambda _: None, batched.model)
+    given = dataclasses.replace(batched, model=none.tree_replace({k: 0 for k in names}))
+    out = dataclasses.replace(batched, model=none.tree_replace(
+        {k: 0 for k in (*names, "body_subtreemass", "dof_invweight0")}))
+    return jax.vmap(recompute_derived, in_axes=(given,), out_axes=out)(batched)
 
 
 def payload_mass(plant: MjxPlant, masses):
