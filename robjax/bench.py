@@ -404,7 +404,10 @@ def measure_mjx(robot, dtype_name, B, steps, repeats):
 # ----------------------------------------------------------------------------- gradients
 def _tuning(robot, B, steps, checkpoint_every=None, dtype_name="float32", unroll=1):
     """(loss(gains scale (2,)), scale0): mean ISE over a batch of rollouts, PD gains
-    kp = s0 * 100, kd = s1 * 20 (``unroll``: ``simulate``'s periods per loop iteration)."""
+    kp = s0 * 100, kd = s1 * 20 (``unroll``: ``simulate``'s periods per loop iteration).
+    The gains are broadcast to one copy per sample before the batch, as the tuner's loss
+    does (``tuning.objective.make_loss_and_grad``): the reverse pass then sums their
+    cotangent over the batch once, after the time loop, not in every period."""
     import jax
     import jax.numpy as jnp
 
@@ -420,12 +423,13 @@ def _tuning(robot, B, steps, checkpoint_every=None, dtype_name="float32", unroll
     def loss(scale):
         gains = PDGains(jnp.full(n, 100.0, dtype) * scale[0], jnp.full(n, 20.0, dtype) * scale[1])
 
-        def one(q0):
-            tr = simulate(plant, PD(), gains, ref, (q0, jnp.zeros(n, dtype)), dt=DT, steps=steps,
+        def one(g, q0):
+            tr = simulate(plant, PD(), g, ref, (q0, jnp.zeros(n, dtype)), dt=DT, steps=steps,
                           integrator="euler", checkpoint_every=checkpoint_every, unroll=unroll)
             return jnp.sum((tr.q_ref - tr.q) ** 2) * DT
 
-        return jnp.mean(jax.vmap(one)(q0s))
+        per_sample = jax.tree.map(lambda a: jnp.broadcast_to(a, (B,) + a.shape), gains)
+        return jnp.mean(jax.vmap(one)(per_sample, q0s))
 
     return loss, jnp.ones(2, dtype)
 
