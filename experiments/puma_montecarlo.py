@@ -20,7 +20,11 @@ textbook K_P = 25, K_D = 10, ρ = 10, ε_b = 0.002, Q = 1) and adaptive IDC (K_P
 Q = 1, q''_d in the update, the seed's practical option under velocity noise).  The textbook
 Γ = 0.05 (per inertial parameter) was made for the single joint; on the Puma it diverges (the
 script measures and reports it: ``adaptive_textbook_gamma``), so the design uses the smallest
-Γ = 0.05·10^k (k = 0, 1, …) at which every training sample is stable.
+Γ = 0.05·10^k (k = 0, 1, …) at which every training sample and every plant of a design batch
+is stable: one chunk of plants drawn like the Monte Carlo's (noise levels included) from its
+own key (2, neither a training nor the Monte Carlo key).  The training plants alone are too
+few: Γ = 5 keeps all 16 stable, but 5.3 % of the 10 000 Monte Carlo plants diverge with it
+and every tuning step from it diverges a training plant.
 
 Tuned gains: :func:`tuning.tune` (Adam on the log of each gain) on ``--train`` Monte Carlo
 plants (key 0; the same horizon; mid-range noise levels, each plant its own realisation,
@@ -99,6 +103,7 @@ DIVERGENCE = 2.0  # rad
 EFFORT_WEIGHT = 0.1  # on CVaR_0.9 of effort / the design's
 MC_KEY = 12345
 TRAIN_KEY, HELDOUT_KEY = 0, 1
+DESIGN_KEY = 2  # adaptive IDC's Γ check (module docstring)
 FULL = dict(samples=10_000, chunk=500, train=16, iters=30, lr=0.05, dt=0.004, duration=1.0, move=0.8, laws=LAWS)
 QUICK = dict(samples=256, chunk=64, train=8, iters=8, lr=0.1, dt=0.004, duration=0.4, move=0.3,
              laws=("computed_torque",))
@@ -188,23 +193,37 @@ def _training_batch(cfg):
     return pad_samples(batch, max(cfg["chunk"], n))[0], n
 
 
+def monte_carlo_draw(key, n):
+    """(plants, noise levels, noise keys) of ``n`` plants drawn like the Monte Carlo's from
+    ``key`` (each sample's noise key folded in from its index)."""
+    s = spec()
+    noise_keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.fold_in(key, 0xA015E), i))(jnp.arange(n))
+    return unc.sample(plants.puma560(), s, key, n), unc.sample_noise(s, key, n), noise_keys
+
+
 def analytic_gains(name, law, fn, cfg, train, n_train, log):
-    """The law's analytic design (module docstring); adaptive IDC: the smallest stable Γ."""
+    """The law's analytic design (module docstring); adaptive IDC: the smallest Γ stable on
+    the training plants and on a design batch."""
     arm = plants.puma560()
     ref, x0 = task(cfg)
     g = initial_gains(arm, law, x0[0])
     if name != "adaptive_idc":
         return g, {}
-    tried = {}
+    design = monte_carlo_draw(jax.random.key(DESIGN_KEY), cfg["chunk"])
+    tried, tried_design = {}, {}
     for k in range(7):
         gam = 0.05 * 10.0**k
         gk = g._replace(gamma=jnp.asarray(gam))
         bad = np.asarray(fn(gk, *train)[2])[:n_train]
-        tried[f"{gam:g}"] = float(1.0 - np.mean(np.asarray(bad)))
-        log(f"  adaptive IDC: Γ = {gam:g} -> stable fraction on the training plants {tried[f'{gam:g}']:.3f}")
-        if not np.any(np.asarray(bad)):
-            return gk, dict(adaptive_textbook_gamma=0.05, adaptive_gamma_tried=tried, adaptive_design_gamma=gam)
-    raise RuntimeError("adaptive IDC: no Γ up to 5e4 stabilises every training sample")
+        bad_design = np.asarray(fn(gk, *design)[2])
+        tried[f"{gam:g}"] = float(1.0 - np.mean(bad))
+        tried_design[f"{gam:g}"] = float(1.0 - np.mean(bad_design))
+        log(f"  adaptive IDC: Γ = {gam:g} -> stable fraction on the training plants {tried[f'{gam:g}']:.3f}, "
+            f"on the {bad_design.size} design plants {tried_design[f'{gam:g}']:.4f}")
+        if not np.any(bad) and not np.any(bad_design):
+            return gk, dict(adaptive_textbook_gamma=0.05, adaptive_gamma_tried=tried,
+                            adaptive_gamma_tried_design=tried_design, adaptive_design_gamma=gam)
+    raise RuntimeError("adaptive IDC: no Γ up to 5e4 stabilises every training and design sample")
 
 
 def tuned_gains(name, law, g0, fn, cfg, train, n_train, folder, log):
@@ -298,11 +317,7 @@ def run(cfg, out, *, force=False, log=print) -> dict:
     manifest["runs"].append(this_run)
     write_json(manifest_path, manifest)
 
-    key = jax.random.key(MC_KEY)
-    s = spec()
-    batch = unc.sample(model, s, key, n)
-    noises = unc.sample_noise(s, key, n)
-    noise_keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.fold_in(key, 0xA015E), i))(jnp.arange(n))
+    batch, noises, noise_keys = monte_carlo_draw(jax.random.key(MC_KEY), n)
     t_mc = time.perf_counter()
     for i in range(n_chunks):
         path = os.path.join(chunk_dir, f"chunk_{i:05d}.npz")
@@ -385,7 +400,8 @@ def markdown(s) -> str:
     n = s.get("notes", {})
     if n:
         L += ["", f"Adaptive IDC: the textbook Γ = {n['adaptive_textbook_gamma']:g} is unstable on the Puma "
-              f"(training stable fraction per Γ: {n['adaptive_gamma_tried']}); the design uses Γ = "
+              f"(training stable fraction per Γ: {n['adaptive_gamma_tried']}; on the design batch: "
+              f"{n.get('adaptive_gamma_tried_design', 'not measured')}); the design uses Γ = "
               f"{n['adaptive_design_gamma']:g}."]
     c, w = s["chunks"], s["wall_s"]
     L += ["", f"Chunks: {c['n']} ({len(c['computed_this_run'])} computed this run, {len(c['reused_this_run'])} "
