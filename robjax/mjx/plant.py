@@ -40,6 +40,7 @@ from mujoco import mjx
 from robjax.plants.base import Plant
 from robjax._pytree import pytree_dataclass, static_field
 
+
 def _compiled(method=None, *, static_argnames=()):
     """The method compiled with the plant as a pytree argument (one program per model
     structure and argument shapes, cached): called eagerly, MJX's pipeline would dispatch
