@@ -202,14 +202,10 @@ def mjx_uncertainty(nominal, spec):
     the MJX models of the analytic samples ``robjax.uncertainty.sample(nominal, spec, key, n)``
     (:func:`robjax.mjx.samples.sample_plants`: the same robots as the analytic backend's).
     A field or noise MJX does not model raises ConfigError."""
-    from robjax import uncertainty as unc
-    from robjax.mjx.samples import check_fields, sample_plants
+    from robjax.mjx.samples import check_spec, sample_plants
 
-    if spec.noise is not None:
-        raise ConfigError("uncertainty: sensor noise is not simulated on backend 'mjx'; drop the noise term "
-                          "or use backend = 'analytic'")
     try:
-        check_fields(nominal, unc.perturbed_fields(spec))
+        check_spec(nominal, spec)
     except (TypeError, ValueError) as e:
         raise ConfigError(f"{' '.join(str(e).split())} (backend 'mjx')") from None
     return lambda mplant, key, n: sample_plants(mplant, nominal, spec, key, n)

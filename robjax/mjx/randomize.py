@@ -83,16 +83,21 @@ def batch_plant(plant: MjxPlant, fields: dict, *, derived: bool = True):
         if v.shape[1:] != jnp.shape(ref):
             raise ValueError(f"{k} samples must have shape {(B,) + tuple(jnp.shape(ref))}, got {v.shape}")
         reps[k] = v
-    axes_keys = dict(reps)
-    if derived:
-        for k in ("body_subtreemass", "dof_invweight0"):
-            axes_keys[k] = None
     batched = dataclasses.replace(plant, model=model.tree_replace(reps))
-    none = jax.tree.map(lambda _: None, model)
-    in_axes = dataclasses.replace(plant, model=none.tree_replace({k: 0 for k in axes_keys}))
-    if derived:
-        batched = _recompute_batch(batched, names=tuple(sorted(reps)))
-    return batched, in_axes
+    names = tuple(sorted(reps))
+    if not derived:
+        return batched, _axes(batched, names)
+    return _recompute_batch(batched, names=names), _axes(batched, names + _DERIVED)
+
+
+_DERIVED = ("body_subtreemass", "dof_invweight0")
+"""The derived fields :func:`recompute_derived` recomputes (batched once it has)."""
+
+
+def _axes(plant: MjxPlant, names):
+    """The plant's ``in_axes`` tree: 0 at the model fields ``names`` (dotted paths), None elsewhere."""
+    none = jax.tree.map(lambda _: None, plant.model)
+    return dataclasses.replace(plant, model=none.tree_replace({k: 0 for k in names}))
 
 
 @functools.partial(jax.jit, static_argnames=("names",))
@@ -100,11 +105,8 @@ def _recompute_batch(batched: MjxPlant, names: tuple):
     """:func:`recompute_derived` over a batch whose fields ``names`` carry the batch axis,
     compiled once per structure and batch size (op by op, MJX's kinematics and CRBA under vmap
     dispatch ~250 small programs, ~20 s on a CPU)."""
-    none = jax.tree.map(lambda _: None, batched.model)
-    given = dataclasses.replace(batched, model=none.tree_replace({k: 0 for k in names}))
-    out = dataclasses.replace(batched, model=none.tree_replace(
-        {k: 0 for k in (*names, "body_subtreemass", "dof_invweight0")}))
-    return jax.vmap(recompute_derived, in_axes=(given,), out_axes=out)(batched)
+    return jax.vmap(recompute_derived, in_axes=(_axes(batched, names),),
+                    out_axes=_axes(batched, names + _DERIVED))(batched)
 
 
 def payload_mass(plant: MjxPlant, masses):

@@ -181,11 +181,16 @@ def sample_fields(mplant: MjxPlant, nominal, samples, fields=None) -> dict:
     ``mplant`` is the MJX model of ``nominal`` (:func:`robjax.mjx.mjx_plant` or a shipped
     model).  ``fields``: the analytic fields that vary (default: every field the module maps);
     any other varying field raises ValueError naming it."""
+    check_fields(nominal, fields or ())
+    return _fields(mplant, nominal, samples)
+
+
+def _fields(mplant: MjxPlant, nominal, samples) -> dict:
+    """:func:`sample_fields` once the fields are checked."""
     from robjax.plants.chain import SerialChain
 
     if not isinstance(mplant, MjxPlant):
         raise TypeError(f"mplant must be an MjxPlant, got {type(mplant).__name__}")
-    check_fields(nominal, fields or ())
     if mplant.nv != nominal.dof:
         raise ValueError(f"mplant has {mplant.nv} joints, the nominal plant {nominal.dof}")
     if isinstance(nominal, SerialChain):
@@ -193,20 +198,27 @@ def sample_fields(mplant: MjxPlant, nominal, samples, fields=None) -> dict:
     return _single_joint_fields(mplant, samples)
 
 
-def sample_plants(mplant: MjxPlant, nominal, spec, key, n: int):
-    """(batched MjxPlant, in_axes): the ``n`` plants :func:`robjax.uncertainty.sample` draws
-    from ``nominal`` with ``spec`` and ``key``, as MJX models (:func:`sample_fields`,
-    :func:`robjax.mjx.batch_plant` with the derived fields recomputed).  The same ``key``
-    gives the same robots as the analytic batch.  A spec with sensor noise is refused
-    (``simulate_mjx`` takes no noise)."""
+def check_spec(nominal, spec):
+    """Raise ValueError where ``spec`` asks for what the MJX samples cannot give: sensor noise
+    (``simulate_mjx`` takes none) or a field :func:`check_fields` refuses."""
     from robjax import uncertainty as unc
 
     if spec.noise is not None:
         raise ValueError("uncertainty: sensor noise is not simulated on the MJX backend (simulate_mjx)")
-    fields = unc.perturbed_fields(spec)
-    check_fields(nominal, fields)  # before drawing: a refused field costs no sampling
-    return batch_plant(mplant, sample_fields(mplant, nominal, unc.sample(nominal, spec, key, n), fields))
+    check_fields(nominal, unc.perturbed_fields(spec))
 
 
-__all__ = ["CHAIN_FIELDS", "SINGLE_JOINT_FIELDS", "check_fields", "principal", "quat_from_matrix", "sample_fields",
+def sample_plants(mplant: MjxPlant, nominal, spec, key, n: int):
+    """(batched MjxPlant, in_axes): the ``n`` plants :func:`robjax.uncertainty.sample` draws
+    from ``nominal`` with ``spec`` and ``key``, as MJX models (:func:`sample_fields`,
+    :func:`robjax.mjx.batch_plant` with the derived fields recomputed).  The same ``key``
+    gives the same robots as the analytic batch.  ``spec`` is checked first
+    (:func:`check_spec`), before anything is drawn."""
+    from robjax import uncertainty as unc
+
+    check_spec(nominal, spec)
+    return batch_plant(mplant, _fields(mplant, nominal, unc.sample(nominal, spec, key, n)))
+
+
+__all__ = ["CHAIN_FIELDS", "SINGLE_JOINT_FIELDS", "check_fields", "check_spec", "principal", "quat_from_matrix", "sample_fields",
            "sample_plants"]
