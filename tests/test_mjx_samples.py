@@ -91,6 +91,10 @@ def test_unmapped_fields_and_noise_are_refused_by_name():
         sample_plants(mplant, nominal, noisy, jax.random.key(0), 2)
     with pytest.raises(ValueError, match="joints"):
         sample_fields(rmjx.load_model("rx60"), nominal, unc.sample(nominal, _spec("planar2"), jax.random.key(0), 2))
+    sj, sj_mjx = _shipped_plants()["single_joint"], rmjx.load_model("single_joint")
+    too_light = unc.Spec((unc.scale("M", 1e-3, 2e-3),))  # M below m r^2: no rigid link
+    with pytest.raises(ValueError, match=r"M <= m r\^2"):
+        sample_plants(sj_mjx, sj, too_light, jax.random.key(0), 2)
 
 
 def test_cli_mjx_backend_draws_the_analytic_robots():

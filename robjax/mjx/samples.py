@@ -172,7 +172,23 @@ def _single_joint_math(m, s, b):
 
 
 def _single_joint_fields(mplant: MjxPlant, s):
+    _check_rigid_single_joints(s)
     return _single_joint_math(_model_arrays(mplant), s, b=body_id(mplant, "link1"))
+
+
+def _check_rigid_single_joints(s):
+    """Raise ValueError where a concrete sample has M <= m r^2: its link would need a
+    non-positive inertia about the centre of mass, which MuJoCo cannot take (the nominal is
+    checked the same way by ``mjcf``).  Traced samples are not checked."""
+    leaves = (s.M, s.m, s.r)
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        return
+    M, m, r = (np.asarray(x, np.float64) for x in leaves)
+    bad = np.flatnonzero(M - m * r * r <= 0)
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"samples: {bad.size} single-joint sample(s) have M <= m r^2 (no rigid link has them), "
+                         f"e.g. sample {i}: M={M[i]:.6g}, m r^2={m[i] * r[i] * r[i]:.6g}; narrow the spread of M, m or r")
 
 
 def sample_fields(mplant: MjxPlant, nominal, samples, fields=None) -> dict:
