@@ -50,7 +50,11 @@ def neg(a):
 
 
 def sub(a, b):
-    return add(a, neg(b))
+    if is_zero(b):
+        return a
+    if is_zero(a):
+        return neg(b)
+    return a - b
 
 
 def cos(x):
