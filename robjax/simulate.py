@@ -281,7 +281,14 @@ def guarded_step(bad, old, new, bound):
     if bound is None:
         return new, bad
     bad = bad | ~within_bound(new[0], new[1], bound)
-    return jax.tree.map(lambda o, x: jnp.where(bad, o, x), old, new), bad
+    masks = {}  # one broadcast flag per shape: a reverse pass stores each select's mask per step
+
+    def hold(o, x):
+        shape = jnp.shape(x)
+        if shape not in masks:
+            masks[shape] = jnp.broadcast_to(bad, shape)
+        return jnp.where(masks[shape], o, x)
+    return jax.tree.map(hold, old, new), bad
 
 
 def rollout_bound(state_bound, dtype):
@@ -334,12 +341,15 @@ def scan_periods(control_period, carry, xs, steps: int, checkpoint_every: int | 
 
 
 def end_state_record(record, q, qd):
-    """:func:`apply_law`'s record with the period's end state (q, qd) in place of its start
-    state; :func:`start_state_record` shifts the stacked records back.  A loop that stores
-    the carry it is about to overwrite makes XLA copy that carry every iteration (2-link PD,
-    batch 16, 2 CPU cores: 1.03 -> 0.97 us per step)."""
-    t, _, _, tau, tau_cmd, r, log = record
-    return t, q, qd, tau, tau_cmd, r, log
+    """What the loop stores of :func:`apply_law`'s record: the state-dependent part (tau,
+    tau_command, log) with the period's end state (q, qd) in place of its start state.
+    :func:`start_state_record` shifts the stacked states back and adds the times and the
+    reference, which depend on the period index only and are computed once, outside the loop.
+    A loop that stores the carry it is about to overwrite makes XLA copy that carry every
+    iteration (2-link PD, batch 16, 2 CPU cores: 1.03 -> 0.97 us per step); each stored
+    array is one more kernel per period (the reference's: 2-link PD, batch 64, 8 -> 7)."""
+    _, _, _, tau, tau_cmd, _, log = record
+    return q, qd, tau, tau_cmd, log
 
 
 def start_states(x0, x_end):
@@ -348,9 +358,19 @@ def start_states(x0, x_end):
     return jnp.concatenate([x0[None], x_end[:-1]], axis=0)
 
 
-def start_state_record(rec, q0, qd0):
-    """Stacked :func:`end_state_record` records with the start states restored."""
-    t, q_end, qd_end, tau, tau_cmd, r, log = rec
+def period_times(steps: int, dt: float, control_every: int):
+    """t_k = k dt control_every, k = 0 .. steps - 1: the control instants, computed as the
+    loop's measurement computes its time (the same values)."""
+    return jnp.arange(steps) * (dt * control_every)
+
+
+def start_state_record(rec, q0, qd0, t, reference):
+    """Stacked :func:`end_state_record` records with the start states restored, and the
+    times ``t`` (:func:`period_times`) and the reference at them (as :func:`apply_law`
+    evaluates it) added: the full (t, q, qd, tau, tau_command, r, log) of every period."""
+    q_end, qd_end, tau, tau_cmd, log = rec
+    n, dtype = q0.shape[0], q0.dtype
+    r = jax.vmap(lambda tk: reference_at(reference, tk, n, dtype))(t)
     return t, start_states(q0, q_end), start_states(qd0, qd_end), tau, tau_cmd, r, log
 
 
@@ -489,7 +509,7 @@ def simulate(
         return None if environment is None else contact_wrench_and_torque(environment, plant, q, qd)[0]
 
     def measure(k, q, qd):
-        t = k * (dt * control_every)
+        t = k * (dt * control_every)  # as period_times
         if noise is None:
             return Measurement(t=t, q=q, qd=qd, force=wrench(q, qd))
         kq, kd = jax.random.split(jax.random.fold_in(jax.random.fold_in(key, 0), k))
@@ -557,7 +577,7 @@ def simulate(
         raise ValueError(f"unroll must be a positive int, got {unroll!r}")
     final, (rec, cur, force) = scan_periods(control_period, carry, (jnp.arange(steps), dist), steps,
                                             checkpoint_every, unroll)
-    rec = start_state_record(rec, carry[0], carry[1])
+    rec = start_state_record(rec, carry[0], carry[1], period_times(steps, dt, control_every), reference)
     cur = start_states(carry[3], cur)
     traj = to_trajectory(rec, record_every, cur if actuator is not None else None, force,
                          diverged_flag(final[-1], final[0], final[1], bound))

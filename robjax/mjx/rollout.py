@@ -23,7 +23,7 @@ from robjax import _carry
 from robjax.control.protocol import Measurement
 from robjax.mjx.plant import MjxPlant, with_options
 from robjax.simulate import (DEFAULT_STATE_BOUND, Trajectory, apply_law, check_horizon, check_rollout,
-                             diverged_flag, end_state_record, guarded_step, jit_rollout, rollout_bound,
+                             diverged_flag, end_state_record, guarded_step, jit_rollout, period_times, rollout_bound,
                              scan_periods, start_state_record, to_trajectory, warn_if_diverged)
 
 
@@ -64,7 +64,7 @@ def simulate_mjx(
     bound = rollout_bound(state_bound, dtype)
 
     def measure(k, q, qd):
-        return Measurement(t=k * (dt * control_every), q=q, qd=qd)
+        return Measurement(t=k * (dt * control_every), q=q, qd=qd)  # as period_times
 
     def control_period(carry, k):
         q, qd, s, bad = carry
@@ -84,7 +84,7 @@ def simulate_mjx(
         law_state = law.init(gains, measure(0, q0, qd0))
     carry = _carry.like((q0, qd0, law_state, jnp.asarray(False)), (plant, law, gains, reference, x0, limit))
     final, rec = scan_periods(control_period, carry, jnp.arange(steps), steps, checkpoint_every, unroll)
-    rec = start_state_record(rec, carry[0], carry[1])
+    rec = start_state_record(rec, carry[0], carry[1], period_times(steps, dt, control_every), reference)
     traj = to_trajectory(rec, record_every, diverged=diverged_flag(final[-1], final[0], final[1], bound))
     warn_if_diverged(traj, "simulate_mjx")
     return traj
