@@ -423,15 +423,41 @@ def forward_dynamics(chain, q, qd, tau):
         L, Dinv, dtype = factors
         with_params = not all(type(t) is jax.custom_derivatives.SymbolicZero for t in d_traced)
         d_traced = [_zeros_if_symbolic(t, x) for t, x in zip(d_traced, traced)] if with_params else []
+        packed, unpack = _pack_solution(qdd, L, Dinv, dtype)
 
         @jax.checkpoint
-        def tangent(traced, d_traced, q, qd, qdd, L, Dinv, dq, dqd, dtau):
+        def tangent(traced, d_traced, q, qd, packed, dq, dqd, dtau):
             d_params = (rebuild, traced, d_traced) if with_params else None
+            qdd, L, Dinv = unpack(packed)
             return _fd_tangent(rebuild(traced), q, qd, d_params, dq, dqd, dtau, qdd, (L, Dinv, dtype))
-        return qdd, tangent(traced, d_traced, q, qd, qdd, L, Dinv, dq, dqd, dtau)
+        return qdd, tangent(traced, d_traced, q, qd, packed, dq, dqd, dtau)
 
     fd_traced.defjvp(jvp, symbolic_zeros=True)
     return fd_traced([leaves[i] for i in traced_at], q, qd, tau)
+
+
+def _pack_solution(qdd, L, Dinv, dtype):
+    """(one array: qdd and the traced entries of the LDL^T factors, unpack) with
+    ``unpack(packed) -> (qdd, L, Dinv)``, the constant entries (structural zeros, a constant
+    plant's) kept as Python floats.  The tangent takes this one array instead of ~n^2/2
+    scalars: a reverse pass stores one array per step, one kernel, where it stored one per
+    factor entry (Puma 560: 22 arrays per step)."""
+    n = qdd.shape[0]
+    traced = []
+
+    def slot(x):
+        if type(x) is float:
+            return x
+        traced.append(x)
+        return n + len(traced) - 1  # index into packed
+    L_slots = [[slot(x) for x in row] for row in L]
+    D_slots = [slot(x) for x in Dinv]
+    packed = jnp.concatenate([qdd.astype(dtype), jnp.stack([jnp.asarray(x, dtype) for x in traced])]) if traced else qdd
+
+    def unpack(p):
+        get = lambda k: k if type(k) is float else p[k]  # noqa: E731
+        return p[:n], [[get(k) for k in row] for row in L_slots], [get(k) for k in D_slots]
+    return packed, unpack
 
 
 def _zeros_if_symbolic(t, x):
