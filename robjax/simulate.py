@@ -358,10 +358,15 @@ def start_states(x0, x_end):
     return jnp.concatenate([x0[None], x_end[:-1]], axis=0)
 
 
+def period_time(k, dt: float, control_every: int):
+    """t_k = k dt control_every: the control instant of period ``k`` (an index or an array of
+    them), as the loop's measurement and the record (:func:`period_times`) both compute it."""
+    return k * (dt * control_every)
+
+
 def period_times(steps: int, dt: float, control_every: int):
-    """t_k = k dt control_every, k = 0 .. steps - 1: the control instants, computed as the
-    loop's measurement computes its time (the same values)."""
-    return jnp.arange(steps) * (dt * control_every)
+    """:func:`period_time` of k = 0 .. steps - 1."""
+    return period_time(jnp.arange(steps), dt, control_every)
 
 
 def start_state_record(rec, q0, qd0, t, reference):
@@ -509,7 +514,7 @@ def simulate(
         return None if environment is None else contact_wrench_and_torque(environment, plant, q, qd)[0]
 
     def measure(k, q, qd):
-        t = k * (dt * control_every)  # as period_times
+        t = period_time(k, dt, control_every)
         if noise is None:
             return Measurement(t=t, q=q, qd=qd, force=wrench(q, qd))
         kq, kd = jax.random.split(jax.random.fold_in(jax.random.fold_in(key, 0), k))

@@ -23,7 +23,7 @@ from robjax import _carry
 from robjax.control.protocol import Measurement
 from robjax.mjx.plant import MjxPlant, with_options
 from robjax.simulate import (DEFAULT_STATE_BOUND, Trajectory, apply_law, check_horizon, check_rollout,
-                             diverged_flag, end_state_record, guarded_step, jit_rollout, period_times, rollout_bound,
+                             diverged_flag, end_state_record, guarded_step, jit_rollout, period_time, period_times, rollout_bound,
                              scan_periods, start_state_record, to_trajectory, warn_if_diverged)
 
 
@@ -64,7 +64,7 @@ def simulate_mjx(
     bound = rollout_bound(state_bound, dtype)
 
     def measure(k, q, qd):
-        return Measurement(t=k * (dt * control_every), q=q, qd=qd)  # as period_times
+        return Measurement(t=period_time(k, dt, control_every), q=q, qd=qd)
 
     def control_period(carry, k):
         q, qd, s, bad = carry

@@ -72,10 +72,11 @@ def _eigh_jvp(primals, tangents):
     eigendecomposition is differentiable and wherever dI keeps a degenerate block's
     eigenspaces (scaling an inertia); otherwise no derivative of V exists and the block's
     mixing part of dI is dropped."""
-    (I,), (dI,) = primals, tangents  # equal to rounding (1e3 eps of the largest moment): degenerate
+    (I,), (dI,) = primals, tangents
     ev, V = jnp.linalg.eigh(I)
     A = jnp.swapaxes(V, -1, -2) @ dI @ V
     gap = ev[..., None, :] - ev[..., :, None]
+    # moments equal to rounding (1e3 eps of the largest) count as degenerate
     tol = 1e3 * jnp.finfo(ev.dtype).eps * jnp.maximum(jnp.max(jnp.abs(ev), -1), jnp.finfo(ev.dtype).tiny)[..., None, None]
     F = jnp.where(jnp.abs(gap) > tol, 1.0 / jnp.where(jnp.abs(gap) > tol, gap, 1.0), 0.0)
     return (ev, V), (jnp.diagonal(A, axis1=-2, axis2=-1), V @ (F * A))
