@@ -6,11 +6,25 @@ overwrite, the residuals a reverse pass keeps).  Its region analysis
 (``--xla_cpu_copy_insertion_use_region_analysis``) proves most of those copies unneeded:
 2-link PD rollout at batch 16 on 2 CPU cores 0.40 -> 0.17 ms for 200 steps, numbers unchanged.
 
+XLA:CPU runs a ``while`` loop by dispatching every kernel of its body, every iteration
+(~0.1-0.3 us each on 2 cores): a rollout at a small batch is dispatch bound.  A loop whose body
+accesses fewer bytes per iteration than ``xla_cpu_small_while_loop_byte_threshold`` (an
+``--xla_backend_extra_options`` entry; XLA's default 1024 bytes) is compiled into one kernel
+instead, run on one thread.  robjax raises it to :data:`SMALL_LOOP_BYTES` (256 KiB): the
+2-link at batch <= ~1024 and the 6-dof arms at batch <= ~64 take one kernel per loop, larger
+batches keep the per-kernel thread pool (on 2 cores the Puma 560 at batch 1024 ran 1.6x slower
+as one kernel).  Measured on 2 cores (robjax.bench cases, one process per setting):
+2-link PD batch 16 0.16 -> 0.095 ms for 200 steps; its loss + reverse-mode gradient at batch 64
+1.81 -> 1.04 ms; the default ``robjax-tune`` job's loss + gradient (RX-60, batch 16, 300 RK4
+steps) 38-54 -> 12-15 ms; the Puma 560 PD rollout + gradient compile 5.9 -> 4.7 s.
+
 XLA reads ``XLA_FLAGS`` once, when JAX starts its first backend, so the flag is added only
 while none has started, and never where ``XLA_FLAGS`` already names it (a user's ``=false``
-wins).  ``ROBJAX_KEEP_XLA_FLAGS=1`` leaves ``XLA_FLAGS`` untouched.  The flag only acts on
-the CPU backend.  XLA aborts the process on a flag it does not know, so a flag is added only
-where the installed jaxlib's libraries name it (a jaxlib that dropped it is left alone).
+wins; an ``--xla_backend_extra_options`` of the user's gets the threshold appended to its
+list unless it sets the threshold itself).  ``ROBJAX_KEEP_XLA_FLAGS=1`` leaves ``XLA_FLAGS``
+untouched.  Both only act on the CPU backend.  XLA aborts the process on a flag it does not
+know, so a flag or option is added only where the installed jaxlib's libraries name it (a
+jaxlib that dropped it is left alone).
 """
 from __future__ import annotations
 
@@ -21,6 +35,14 @@ import os
 
 CPU_FLAGS = ("--xla_cpu_copy_insertion_use_region_analysis=true",)
 """What :func:`add_cpu_flags` appends to ``XLA_FLAGS``."""
+
+SMALL_LOOP_BYTES = 1 << 18
+"""Bytes per iteration below which XLA:CPU compiles a ``while`` loop into one kernel."""
+
+BACKEND_OPTIONS = (f"xla_cpu_small_while_loop_byte_threshold={SMALL_LOOP_BYTES}",)
+"""What :func:`add_cpu_flags` adds to ``--xla_backend_extra_options`` (comma-separated)."""
+
+_EXTRA = "--xla_backend_extra_options"
 
 
 def _backend_started() -> bool:
@@ -51,14 +73,30 @@ def _jaxlib_knows(flag: str) -> bool:
     return False
 
 
+def _with_backend_options(tokens: list[str], known) -> tuple[list[str], list[str]]:
+    """``tokens`` (``XLA_FLAGS`` split) with :data:`BACKEND_OPTIONS` merged into its
+    ``--xla_backend_extra_options`` (appended where there is none), and the options added:
+    none that the user's list already sets or that ``known`` says this jaxlib lacks."""
+    at = next((i for i, t in enumerate(tokens) if t.startswith(_EXTRA + "=")), None)
+    entries = [] if at is None else [e for e in tokens[at].split("=", 1)[1].split(",") if e]
+    keys = {e.split("=", 1)[0] for e in entries}
+    added = [o for o in BACKEND_OPTIONS if o.split("=", 1)[0] not in keys and known(o) and known(_EXTRA)]
+    if not added:
+        return tokens, []
+    merged = f"{_EXTRA}={','.join(entries + added)}"
+    return (tokens + [merged] if at is None else tokens[:at] + [merged] + tokens[at + 1:]), added
+
+
 def add_cpu_flags(environ=os.environ, known=_jaxlib_knows) -> list[str]:
-    """Append :data:`CPU_FLAGS` to ``environ["XLA_FLAGS"]`` (module docstring); returns the
-    flags added (none once a backend has started, under ``ROBJAX_KEEP_XLA_FLAGS=1``, when
-    ``XLA_FLAGS`` already sets them, or that ``known(flag)`` says this jaxlib lacks)."""
+    """Append :data:`CPU_FLAGS` and :data:`BACKEND_OPTIONS` to ``environ["XLA_FLAGS"]``
+    (module docstring); returns those added (none once a backend has started, under
+    ``ROBJAX_KEEP_XLA_FLAGS=1``, when ``XLA_FLAGS`` already sets them, or that ``known(name)``
+    says this jaxlib lacks)."""
     if environ.get("ROBJAX_KEEP_XLA_FLAGS") == "1" or _backend_started():
         return []
     current = environ.get("XLA_FLAGS", "")
-    added = [f for f in CPU_FLAGS if f.split("=", 1)[0] not in current and known(f)]
-    if added:
-        environ["XLA_FLAGS"] = " ".join([current, *added]).strip()
-    return added
+    flags = [f for f in CPU_FLAGS if f.split("=", 1)[0] not in current and known(f)]
+    tokens, options = _with_backend_options(current.split() + flags, known)
+    if flags or options:
+        environ["XLA_FLAGS"] = " ".join(tokens)
+    return flags + options

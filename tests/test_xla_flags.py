@@ -1,5 +1,11 @@
-"""robjax._xla_flags: the XLA:CPU copy-insertion flag is added to XLA_FLAGS before a backend
-starts, never over a user's own setting, and not at all under ROBJAX_KEEP_XLA_FLAGS=1."""
+"""robjax._xla_flags: the XLA:CPU copy-insertion flag and the small-loop threshold are added to
+XLA_FLAGS before a backend starts, never over a user's own setting, and not at all under
+ROBJAX_KEEP_XLA_FLAGS=1."""
+import json
+import os
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -7,20 +13,61 @@ import numpy as np
 from robjax import _xla_flags
 
 FLAG = _xla_flags.CPU_FLAGS[0]
+OPTION = _xla_flags.BACKEND_OPTIONS[0]
+EXTRA = f"--xla_backend_extra_options={OPTION}"
 
 
 def test_flag_added_only_where_the_user_has_not_set_it(monkeypatch):
     monkeypatch.setattr(_xla_flags, "_backend_started", lambda: False)
     env = {"XLA_FLAGS": "--xla_dump_to=/tmp/x"}
-    assert _xla_flags.add_cpu_flags(env) == [FLAG]
-    assert env["XLA_FLAGS"] == f"--xla_dump_to=/tmp/x {FLAG}"
-    assert _xla_flags.add_cpu_flags(env) == [] and env["XLA_FLAGS"].count(FLAG) == 1  # idempotent
+    assert _xla_flags.add_cpu_flags(env) == [FLAG, OPTION]
+    assert env["XLA_FLAGS"] == f"--xla_dump_to=/tmp/x {FLAG} {EXTRA}"
+    assert _xla_flags.add_cpu_flags(env) == [] and env["XLA_FLAGS"].count(OPTION) == 1  # idempotent
     own = {"XLA_FLAGS": "--xla_cpu_copy_insertion_use_region_analysis=false"}
-    assert _xla_flags.add_cpu_flags(own) == [] and own["XLA_FLAGS"].endswith("=false")
+    assert _xla_flags.add_cpu_flags(own) == [OPTION] and FLAG not in own["XLA_FLAGS"]
     keep = {"ROBJAX_KEEP_XLA_FLAGS": "1"}
     assert _xla_flags.add_cpu_flags(keep) == [] and "XLA_FLAGS" not in keep
     empty = {}
-    assert _xla_flags.add_cpu_flags(empty) == [FLAG] and empty["XLA_FLAGS"] == FLAG
+    assert _xla_flags.add_cpu_flags(empty) == [FLAG, OPTION] and empty["XLA_FLAGS"] == f"{FLAG} {EXTRA}"
+
+
+def test_small_loop_threshold_joins_the_users_backend_options(monkeypatch):
+    """XLA keeps one --xla_backend_extra_options: the threshold is appended to the user's list,
+    and a threshold the user sets (0 turns the hoisting off) is left alone."""
+    monkeypatch.setattr(_xla_flags, "_backend_started", lambda: False)
+    theirs = {"XLA_FLAGS": f"--xla_backend_extra_options=xla_cpu_use_thunk_runtime=true {FLAG}"}
+    assert _xla_flags.add_cpu_flags(theirs) == [OPTION]
+    assert theirs["XLA_FLAGS"] == f"--xla_backend_extra_options=xla_cpu_use_thunk_runtime=true,{OPTION} {FLAG}"
+    off = {"XLA_FLAGS": f"{FLAG} --xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=0"}
+    assert _xla_flags.add_cpu_flags(off) == [] and off["XLA_FLAGS"].endswith("threshold=0")
+
+
+_HOISTED = """
+import json, sys
+import jax, jax.numpy as jnp
+jax.config.update("jax_enable_x64", True)
+from robjax import bench
+plant = bench._robot("planar2", jnp.float64)
+law, gains = bench._law("PD", plant, 2, jnp.float64)
+_, ref = bench._setpoint(2, jnp.float64)
+f = bench.rollout_fn(plant, law, gains, ref, 2, jnp.float64, 50)
+q0 = bench._q0(4, 2, jnp.float64)
+c = f.lower(q0).compile()
+print(json.dumps(dict(hoisted=c.as_text().count("xla_cpu_small_call"), q=c(q0).tolist())))
+"""
+
+
+def test_small_loop_hoisting_gives_the_same_numbers():
+    """The 2-link PD rollout compiled as one kernel (robjax's threshold) and kernel by kernel
+    (threshold 0, set by the user), each in a fresh process: the same final state."""
+    out = {}
+    for name, flags in (("robjax", ""), ("off", "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=0")):
+        env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
+        env.pop("ROBJAX_KEEP_XLA_FLAGS", None)
+        run = subprocess.run([sys.executable, "-c", _HOISTED], env=env, capture_output=True, text=True, check=True)
+        out[name] = json.loads(run.stdout.strip().splitlines()[-1])
+    assert out["robjax"]["hoisted"] >= 1 and out["off"]["hoisted"] == 0
+    np.testing.assert_allclose(out["robjax"]["q"], out["off"]["q"], rtol=1e-13, atol=1e-15)
 
 
 def test_nothing_added_once_a_backend_has_started():
@@ -50,9 +97,10 @@ def test_recording_loop_gives_the_same_numbers_with_and_without_region_analysis(
 def test_a_flag_this_jaxlib_does_not_name_is_never_added(monkeypatch):
     """XLA aborts on an unknown flag at backend start: a jaxlib that lacks one is left alone."""
     monkeypatch.setattr(_xla_flags, "_backend_started", lambda: False)
-    assert _xla_flags._jaxlib_knows(FLAG)  # the jaxlib this suite runs on has it
+    assert _xla_flags._jaxlib_knows(FLAG) and _xla_flags._jaxlib_knows(OPTION)  # this suite's jaxlib
     assert not _xla_flags._jaxlib_knows("--xla_cpu_no_such_flag_in_any_jaxlib=true")
     monkeypatch.setattr(_xla_flags, "CPU_FLAGS", (FLAG, "--xla_cpu_no_such_flag_in_any_jaxlib=true"))
+    monkeypatch.setattr(_xla_flags, "BACKEND_OPTIONS", (OPTION, "xla_cpu_no_such_option_in_any_jaxlib=1"))
     env = {}
-    assert _xla_flags.add_cpu_flags(env) == [FLAG] and env["XLA_FLAGS"] == FLAG
+    assert _xla_flags.add_cpu_flags(env) == [FLAG, OPTION] and env["XLA_FLAGS"] == f"{FLAG} {EXTRA}"
     assert _xla_flags.add_cpu_flags({}, known=lambda f: False) == []
