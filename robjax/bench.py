@@ -566,7 +566,7 @@ def environment() -> dict:
 
     info = dict(python=platform.python_version(), jax=jax.__version__, platform=jax.default_backend(),
                 device=jax.devices()[0].device_kind, device_count=jax.device_count(),
-                cpu_count=os.cpu_count(), machine=platform.machine())
+                cpu_count=os.cpu_count(), machine=platform.machine(), xla_flags=os.environ.get("XLA_FLAGS", ""))
     for mod in ("jaxlib", "numpy", "mujoco", "mujoco.mjx"):
         try:
             m = __import__(mod, fromlist=["_"])
@@ -702,6 +702,7 @@ def markdown(res: dict) -> str:
     lines = [f"# robjax-bench ({'quick' if res['quick'] else 'full'})", "",
              f"device: {e['device']} ({e['platform']}, {e['device_count']} device(s), {e['cpu_count']} CPU cores); "
              f"jax {e['jax']}, mujoco {e.get('mujoco')}, mujoco-mjx {e.get('mujoco-mjx')}, python {e['python']}",
+             f"XLA_FLAGS: `{e.get('xla_flags') or '(none)'}`",
              f"semi-implicit Euler, dt = 1 ms, set-point tracking from q0 ~ 0.1 N(0, 1); times: best of "
              f"{res['config']['repeats']} calls after the first (more while they add up to under "
              f"{MIN_TIMED_S} s); env-steps/s = batch x steps / time.", "",
