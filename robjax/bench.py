@@ -805,9 +805,12 @@ def _launches(g: dict) -> str:
 def launch_count(compiled_text: str) -> dict:
     """Kernels one call of a compiled module launches: the fusions, custom calls, dots and copies of
     its entry, plus every ``while`` body's (and condition's) kernels times the loop's known
-    trip count, nested loops multiplied out.  ``loops``: one row per while loop (body kernels,
-    trip count, the condition's kernels, kernels it launches in all), the outermost first.  Where launches bound the
-    run time (small batches on a GPU), time ~ launches x the cost of one."""
+    trip count, nested loops multiplied out.  A loop XLA:CPU compiled into one kernel (a ``call``
+    marked ``xla_cpu_small_call``: its body accesses less than ``robjax._xla_flags.SMALL_LOOP_BYTES``
+    per iteration) is one launch, whatever runs inside it.  ``loops``: one row per while loop
+    (body kernels, trip count, the condition's kernels, kernels it launches in all, ``hoisted``),
+    the outermost first.  Where launches bound the run time (small batches on a GPU), time ~
+    launches x the cost of one."""
     import re
 
     comps, order = {}, []
@@ -820,25 +823,35 @@ def launch_count(compiled_text: str) -> dict:
         kernels = sum(bool(re.search(r"= [^=]*? (fusion|custom-call|copy|dot)\(", ln)) for ln in body)
         whiles = [(w.group(1), w.group(2), int(t.group(1)) if (t := re.search(r"known_trip_count[^0-9]*(\d+)", ln)) else None)
                   for ln in body if (w := re.search(r"condition=%?([\w.\-]+), body=%?([\w.\-]+)", ln))]
-        comps[m.group(2)] = (kernels, whiles)
+        calls = [(c.group(1), 'xla_cpu_small_call="true"' in ln)
+                 for ln in body if re.search(r"= [^=]*? call\(", ln) and (c := re.search(r"to_apply=%?([\w.\-]+)", ln))]
+        comps[m.group(2)] = (kernels, whiles, calls)
         if m.group(1):
             order.insert(0, m.group(2))
     loops = []
 
-    def total(name, depth):
-        kernels, whiles = comps.get(name, (0, []))
-        n = kernels
+    def total(name, depth, hoisted, flat=False):
+        """Launches of one run of computation ``name``: 0 inside a hoisted kernel (it is one);
+        ``flat``: every kernel multiplied out as if none were hoisted, no loop rows recorded."""
+        kernels, whiles, calls = comps.get(name, (0, [], []))
+        n = 0 if hoisted else kernels
+        for callee, small in calls:
+            inside = small and not flat
+            n += (1 if inside and not hoisted else 0) + total(callee, depth, hoisted or inside, flat)
         for cond, body, trip in whiles:
             trips = trip if trip is not None else 1
-            inner = total(body, depth + 1)
-            n_loop = trips * inner + (trips + 1) * comps.get(cond, (0, []))[0]
-            loops.append(dict(depth=depth, body_kernels=comps.get(body, (0, []))[0], trip_count=trip,
-                              kernels_per_iteration=inner, condition_kernels=comps.get(cond, (0, []))[0],
-                              launches=n_loop))
+            inner = total(body, depth + 1, hoisted, flat)
+            cond_kernels = comps.get(cond, (0, [], []))[0]
+            n_loop = 0 if hoisted else trips * inner + (trips + 1) * cond_kernels
+            if not flat:
+                per = total(body, depth + 1, False, flat=True) if hoisted else inner
+                loops.append(dict(depth=depth, body_kernels=comps.get(body, (0, [], []))[0], trip_count=trip,
+                                  kernels_per_iteration=per, condition_kernels=cond_kernels,
+                                  launches=n_loop, hoisted=hoisted))
             n += n_loop
         return n
 
-    n = total(order[0], 0) if order else 0
+    n = total(order[0], 0, False) if order else 0
     return dict(launches=n, loops=sorted(loops, key=lambda r: r["depth"]))
 
 

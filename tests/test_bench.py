@@ -28,28 +28,51 @@ def test_quick_bench_schema(tmp_path):
     assert "| ratio | value | target | met |" in (tmp_path / "bench_t.md").read_text()
 
 
-def test_launch_count_multiplies_loop_bodies_by_trip_counts():
-    """bench.launch_count: a scan's body kernels count once per iteration, nested loops
-    multiply out, so doubling a horizon adds exactly T x (kernels per iteration)."""
+def _nested_scan(T, inner):
     import jax
     import jax.numpy as jnp
 
-    from robjax import bench
+    def step(c, _):
+        c = jax.lax.scan(lambda a, _: (jnp.sin(a) * 1.5 + jnp.cos(a), None), c, None, length=inner)[0]
+        return jnp.tanh(c) + c[::-1], jnp.sum(c)
+    return jax.jit(lambda x: jax.lax.scan(step, x, None, length=T))
 
-    def rollout(T, inner):
-        def step(c, _):
-            c = jax.lax.scan(lambda a, _: (jnp.sin(a) * 1.5 + jnp.cos(a), None), c, None, length=inner)[0]
-            return jnp.tanh(c) + c[::-1], jnp.sum(c)
-        return jax.jit(lambda x: jax.lax.scan(step, x, None, length=T))
 
-    x = jnp.linspace(0.0, 1.0, 64)
+def test_launch_count_multiplies_loop_bodies_by_trip_counts():
+    """bench.launch_count: a scan's body kernels count once per iteration, nested loops
+    multiply out, so doubling a horizon adds exactly T x (kernels per iteration).  The state
+    (1 MiB) is above XLA:CPU's small-loop threshold, so the loops run kernel by kernel."""
+    import jax.numpy as jnp
+
+    from robjax import _xla_flags
+
+    x = jnp.linspace(0.0, 1.0, _xla_flags.SMALL_LOOP_BYTES)  # float32: 4 x the threshold
     counts = {}
     for T, inner in ((10, 3), (20, 3), (10, 6)):
-        r = bench.launch_count(rollout(T, inner).lower(x).compile().as_text())
+        r = bench.launch_count(_nested_scan(T, inner).lower(x).compile().as_text())
         counts[T, inner] = r
         outer = [lp for lp in r["loops"] if lp["depth"] == 0]
-        assert len(outer) == 1 and outer[0]["trip_count"] == T
+        assert len(outer) == 1 and outer[0]["trip_count"] == T and not outer[0]["hoisted"]
     row = counts[10, 3]["loops"][0]
     per = row["kernels_per_iteration"] + row["condition_kernels"]
     assert row["kernels_per_iteration"] >= 2 and counts[20, 3]["launches"] - counts[10, 3]["launches"] == 10 * per
     assert counts[10, 6]["launches"] > counts[10, 3]["launches"]  # the inner loop multiplies out
+
+
+def test_launch_count_counts_a_hoisted_loop_as_one_launch():
+    """A loop whose body accesses less than the small-loop threshold (set by import robjax)
+    compiles into one kernel: the horizon no longer changes the launches, and the loop rows
+    still say what one iteration holds."""
+    import os
+
+    import jax.numpy as jnp
+    import pytest
+
+    if os.environ.get("ROBJAX_KEEP_XLA_FLAGS") == "1":
+        pytest.skip("the small-loop threshold is off under ROBJAX_KEEP_XLA_FLAGS=1")
+    x = jnp.linspace(0.0, 1.0, 64)
+    short, long = (bench.launch_count(_nested_scan(T, 3).lower(x).compile().as_text()) for T in (10, 20))
+    assert short["launches"] == long["launches"] and short["launches"] <= 4  # entry copies + one kernel
+    outer = [lp for lp in long["loops"] if lp["depth"] == 0]
+    assert len(outer) == 1 and outer[0]["trip_count"] == 20 and outer[0]["hoisted"] and outer[0]["launches"] == 0
+    assert outer[0]["kernels_per_iteration"] >= 2 and all(lp["hoisted"] for lp in long["loops"])
