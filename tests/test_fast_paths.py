@@ -99,18 +99,40 @@ def _grads(plant, q, qd, qdd):
     return out
 
 
+def _state_grads(plant, q, qd, qdd):
+    """Reverse-mode gradients of a scalar of each function w.r.t. q, qd, qdd, the plant
+    closed over (constants folded: the path a tuning loss on one robot takes)."""
+    def loss(fn):
+        return lambda *x: jnp.sum(jnp.sin(getattr(dyn, fn)(plant, *_args(fn, *x))))
+
+    return {fn: jax.grad(loss(fn), argnums=(0, 1, 2))(q, qd, qdd) for fn in GRAD_FUNCS}
+
+
+TRACED_GEOMETRY_GRADS = [n for n, p in PLANTS.items() if p.dof <= 4]
+"""Plants whose unrolled gradient with a traced geometry is checked: a 6-joint chain with a
+traced geometry takes the reference path unless fast_path("always") (dynamics._chain), and its
+unrolled gradient w.r.t. every leaf compiles in ~100 s on 2 CPU cores; the code is the one
+the smaller chains run, and the 6-joint chains' default paths are checked below and in
+test_traced_inertia_with_concrete_geometry."""
+
+
 @pytest.mark.parametrize("name", list(PLANTS))
 def test_gradients_match_reference(name):
-    """Reverse mode with respect to the state and every plant parameter."""
+    """Reverse mode w.r.t. the state of a constant plant (every plant), and w.r.t. the state and
+    every plant parameter of a traced plant (fast_path("always"), TRACED_GEOMETRY_GRADS)."""
     plant = PLANTS[name]
     q, qd, qdd = (x[0] for x in _states(plant.dof))
-    with dyn.fast_path("always"):  # the unrolled derivatives, also for a traced plant
-        fast = jax.jit(lambda *a: _grads(*a))(plant, q, qd, qdd)
-    with dyn.fast_path(False):  # a fresh function: jit's cache does not see the switch
-        ref = jax.jit(lambda *a: _grads(*a))(plant, q, qd, qdd)
-    for fn in GRAD_FUNCS:
-        leaves_f, leaves_r = jax.tree.leaves(fast[fn]), jax.tree.leaves(ref[fn])
-        _close(dict(enumerate(leaves_f)), dict(enumerate(leaves_r)), fn)
+    cases = [("constant plant", lambda p: (lambda *a: _state_grads(p, *a)), (q, qd, qdd), True)]
+    if name in TRACED_GEOMETRY_GRADS:  # the unrolled derivatives, also for a traced plant
+        cases.append(("traced plant", lambda p: (lambda *a: _grads(*a)), (plant, q, qd, qdd), "always"))
+    for what, make, args, mode in cases:
+        with dyn.fast_path(mode):
+            fast = jax.jit(make(plant))(*args)
+        with dyn.fast_path(False):  # a fresh function: jit's cache does not see the switch
+            ref = jax.jit(make(plant))(*args)
+        for fn in GRAD_FUNCS:
+            leaves_f, leaves_r = jax.tree.leaves(fast[fn]), jax.tree.leaves(ref[fn])
+            _close(dict(enumerate(leaves_f)), dict(enumerate(leaves_r)), f"{fn}, {what}")
 
 
 def test_base_rotation_tangent():
