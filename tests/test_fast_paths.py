@@ -2,6 +2,7 @@
 CRBA for serial chains and the unrolled LDL^T solve, values and gradients, to 1e-10 in
 float64, for every plant, with the plant constant (pruned at trace time) and traced."""
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -122,14 +123,14 @@ def test_gradients_match_reference(name):
     every plant parameter of a traced plant (fast_path("always"), TRACED_GEOMETRY_GRADS)."""
     plant = PLANTS[name]
     q, qd, qdd = (x[0] for x in _states(plant.dof))
-    cases = [("constant plant", lambda p: (lambda *a: _state_grads(p, *a)), (q, qd, qdd), True)]
+    cases = [("constant plant", functools.partial(_state_grads, plant), (q, qd, qdd), True)]
     if name in TRACED_GEOMETRY_GRADS:  # the unrolled derivatives, also for a traced plant
-        cases.append(("traced plant", lambda p: (lambda *a: _grads(*a)), (plant, q, qd, qdd), "always"))
-    for what, make, args, mode in cases:
+        cases.append(("traced plant", _grads, (plant, q, qd, qdd), "always"))
+    for what, grads, args, mode in cases:
         with dyn.fast_path(mode):
-            fast = jax.jit(make(plant))(*args)
+            fast = jax.jit(lambda *a: grads(*a))(*args)
         with dyn.fast_path(False):  # a fresh function: jit's cache does not see the switch
-            ref = jax.jit(make(plant))(*args)
+            ref = jax.jit(lambda *a: grads(*a))(*args)
         for fn in GRAD_FUNCS:
             leaves_f, leaves_r = jax.tree.leaves(fast[fn]), jax.tree.leaves(ref[fn])
             _close(dict(enumerate(leaves_f)), dict(enumerate(leaves_r)), f"{fn}, {what}")
