@@ -14,8 +14,46 @@ Vectors are 3-tuples, matrices 3-tuples of rows.
 from __future__ import annotations
 
 import math
+import operator
 
 import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+
+def _lax_operands(a, b):
+    """(a, b) as ``lax`` takes them (one dtype and shape), or None where only the operators'
+    promotion applies.  ``lax.mul`` etc. bind the primitive directly; the operators
+    ``a * b`` go through ``jnp.multiply``, a jitted ufunc traced and inlined at every call
+    (Puma 560 rollout gradient: ~2,800 of them, ~15 % of its trace time).  A Python float
+    becomes a constant of the array's dtype, as the operators' weak typing makes it, unless
+    the array is weakly typed itself (then the operators decide)."""
+    if type(a) is float:
+        return (_constant_like(a, b), b) if _strong_inexact(b) else None
+    if type(b) is float:
+        return (a, _constant_like(b, a)) if _strong_inexact(a) else None
+    if (getattr(a, "dtype", None) is not None and getattr(b, "dtype", None) == a.dtype
+            and a.shape == b.shape and jnp.issubdtype(a.dtype, jnp.inexact)):
+        return a, b
+    return None
+
+
+def _strong_inexact(x) -> bool:
+    aval = getattr(x, "aval", None)
+    return aval is not None and not aval.weak_type and jnp.issubdtype(aval.dtype, jnp.inexact)
+
+
+def _constant_like(c: float, x):
+    return np.asarray(c, x.dtype)
+
+
+def _binary(fast, slow, a, b):
+    ops = _lax_operands(a, b)
+    return slow(a, b) if ops is None else fast(*ops)
+
+
+def _unary(fast, slow, x):
+    return fast(x) if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.inexact) else slow(x)
 
 
 def is_zero(x) -> bool:
@@ -33,7 +71,7 @@ def mul(a, b):
         return b
     if is_one(b):
         return a
-    return a * b
+    return _binary(lax.mul, operator.mul, a, b)
 
 
 def add(*xs):
@@ -41,12 +79,14 @@ def add(*xs):
     for x in xs:
         if is_zero(x):
             continue
-        out = x if is_zero(out) else out + x
+        out = x if is_zero(out) else _binary(lax.add, operator.add, out, x)
     return out
 
 
 def neg(a):
-    return 0.0 if is_zero(a) else -a
+    if is_zero(a):
+        return 0.0
+    return -a if type(a) is float else _unary(lax.neg, operator.neg, a)
 
 
 def sub(a, b):
@@ -54,15 +94,15 @@ def sub(a, b):
         return a
     if is_zero(a):
         return neg(b)
-    return a - b
+    return _binary(lax.sub, operator.sub, a, b)
 
 
 def cos(x):
-    return math.cos(x) if type(x) is float else jnp.cos(x)
+    return math.cos(x) if type(x) is float else _unary(lax.cos, jnp.cos, x)
 
 
 def sin(x):
-    return math.sin(x) if type(x) is float else jnp.sin(x)
+    return math.sin(x) if type(x) is float else _unary(lax.sin, jnp.sin, x)
 
 
 def vadd(*vs):
