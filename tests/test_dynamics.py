@@ -123,29 +123,32 @@ def _link_kinetic_energy(chain, q, qd):
 def test_mass_matrix_is_hessian_of_link_kinetic_energy(name):
     chain = PLANTS[name]
     q, qd, _ = random_state(chain, 3, 1.0)
-    H = jax.hessian(lambda v: _link_kinetic_energy(chain, q, v))(qd)
-    np.testing.assert_allclose(H, dyn.mass_matrix(chain, q), rtol=1e-10, atol=1e-12)
+    H, M = jax.jit(lambda q, qd: (jax.hessian(lambda v: _link_kinetic_energy(chain, q, v))(qd),
+                                  dyn.mass_matrix(chain, q)))(q, qd)
+    np.testing.assert_allclose(H, M, rtol=1e-10, atol=1e-12)
 
 
-def _rk4_energy_drift(plant, q0, qd0, dt, steps):
+@jax.jit
+def _energy_drift(plant, q0, qd0, dt, steps):
+    """max_k |E(x_k) - E(x_0)| over ``steps`` RK4 steps of the unforced, frictionless plant;
+    dt and steps are traced (a while loop), so every step size shares one compilation."""
     def f(x):
         q, qd = x
         return qd, dyn.forward_dynamics(plant, q, qd, jnp.zeros_like(q))
 
-    def step(x, _):
+    E0 = dyn.total_energy(plant, q0, qd0)
+
+    def step(_, carry):
+        x, drift = carry
         k1 = f(x)
         k2 = f(jax.tree.map(lambda a, k: a + 0.5 * dt * k, x, k1))
         k3 = f(jax.tree.map(lambda a, k: a + 0.5 * dt * k, x, k2))
         k4 = f(jax.tree.map(lambda a, k: a + dt * k, x, k3))
         x = jax.tree.map(lambda a, b, c, d, e: a + dt / 6 * (b + 2 * c + 2 * d + e), x, k1, k2, k3, k4)
-        return x, dyn.total_energy(plant, *x)
+        return x, jnp.maximum(drift, jnp.abs(dyn.total_energy(plant, *x) - E0))
 
-    _, E = jax.lax.scan(step, (q0, qd0), None, length=steps)
-    E0 = dyn.total_energy(plant, q0, qd0)
-    return jnp.max(jnp.abs(E - E0)), E0
-
-
-_energy_drift = jax.jit(_rk4_energy_drift, static_argnums=(3, 4))
+    _, drift = jax.lax.fori_loop(0, steps, step, ((q0, qd0), jnp.zeros_like(E0)))
+    return drift, E0
 
 
 @pytest.mark.parametrize("name", MECHANICAL)
@@ -234,10 +237,12 @@ def test_jit_vmap_over_plants_and_grad(name):
     if hasattr(plant, "joint_types"):  # serial chains have kinematic frames
         funcs += [lambda p: dyn.forward_kinematics(p, q).sum(), lambda p: dyn.jacobian(p, q).sum(),
                   lambda p: dyn.jacobian_dot_qd(p, q, qd).sum()]
-    for fn in funcs:
-        out = jax.jit(jax.vmap(fn))(batch)
+    # every function vmapped over the plants and differentiated w.r.t. the plant, all in one
+    # jitted program (one compilation, not one per function)
+    outs, grads = jax.jit(lambda b, p: ([jax.vmap(fn)(b) for fn in funcs],
+                                        [jax.grad(fn)(p) for fn in funcs]))(batch, plant)
+    for fn, out, g in zip(funcs, outs, grads):
         assert out.shape == (4,) and np.all(np.isfinite(out))
-        g = jax.grad(lambda p: fn(p))(plant)
         assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g))
 
 
@@ -250,12 +255,16 @@ def test_float32_works():
 
 
 def test_kinematics_jacobian_matches_differentiated_pose():
+    def both(chain, q):
+        xdd = jax.jvp(lambda t: jax.jvp(lambda s: dyn.forward_kinematics(chain, q + s * q)[:3, 3], (t,), (1.0,))[1],
+                      (0.0,), (1.0,))[1]
+        return dyn.jacobian(chain, q), Plant.jacobian(chain, q), dyn.jacobian_dot_qd(chain, q, q), xdd
+
     for name in ["planar3", "puma560", "scara_modified"]:
         chain = PLANTS[name]
         q, _, _ = random_state(chain, 11, 1.0)
-        np.testing.assert_allclose(dyn.jacobian(chain, q), Plant.jacobian(chain, q), atol=1e-12)
-        Jd = dyn.jacobian_dot_qd(chain, q, q)
-        xdd = jax.jvp(lambda t: jax.jvp(lambda s: dyn.forward_kinematics(chain, q + s * q)[:3, 3], (t,), (1.0,))[1], (0.0,), (1.0,))[1]
+        J, J_generic, Jd, xdd = jax.jit(lambda q: both(chain, q))(q)  # the chain a constant, as before
+        np.testing.assert_allclose(J, J_generic, atol=1e-12)
         np.testing.assert_allclose(Jd[:3], xdd, atol=1e-10)
 
 

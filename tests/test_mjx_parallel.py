@@ -152,4 +152,4 @@ def test_jacfwd_with_default_iterations(plant, fd_grad):
 def test_reverse_mode_fails_with_default_iterations(plant):
     loss = _loss(mjx.put_model(mj_model(plant), impl="jax"), jnp.asarray(closed_chain_qpos(plant, Q0)))
     with pytest.raises(ValueError, match="Reverse-mode"):  # the solver's while_loop
-        jax.grad(loss)(jnp.zeros(3))
+        jax.eval_shape(jax.grad(loss), jnp.zeros(3))  # raised while tracing: nothing runs

@@ -212,6 +212,9 @@ def test_rollout_gradient_matches_central_differences(which, integrator):
                       payload_mass=jnp.array(1.0))
         make = _puma_plant
     ref = setpoint(jnp.linspace(0.1, 0.3, n))
+    # strongly typed leaves: jnp.full / jnp.array of a Python float are weakly typed, and the
+    # perturbed points below are not, which would compile the gradient a second time
+    params = jax.tree.map(lambda x: jnp.asarray(x, dtype=float), params)
 
     def loss(p):
         tr = simulate(make(p), PD(), PDGains(p["kp"], p["kd"]), ref, _zero_x0(n), dt=dt,
