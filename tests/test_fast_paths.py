@@ -145,12 +145,25 @@ def test_base_rotation_tangent():
     W = jnp.zeros((4, 4)).at[:3, :3].set(jnp.array([[0.0, -0.3, 0.2], [0.3, 0.0, -0.1], [-0.2, 0.1, 0.0]]))
     tangent = jax.tree.map(jnp.zeros_like, plant)
     tangent = dataclasses.replace(tangent, base=plant.base @ W)
+
+    def tangents(p, t):  # every function's directional derivative, one jitted program per path
+        return {fn: jax.jvp(lambda p, fn=fn: getattr(dyn, fn)(p, *_args(fn, q, qd, qdd)), (p,), (t,))[1]
+                for fn in FUNCS}
+
+    # off SO(3) (a symmetric, stretching direction) the two differ (measured: 0.26 in gravity)
+    S = jnp.zeros((4, 4)).at[:3, :3].set(jnp.array([[0.2, 0.1, 0.0], [0.1, -0.3, 0.05], [0.0, 0.05, 0.1]]))
+    stretch = dataclasses.replace(tangent, base=plant.base @ S)
+    both = lambda p, t, s: (tangents(p, t), tangents(p, s))  # noqa: E731
+    # the plant is a jit argument (traced): "always" takes the unrolled path (under a plain
+    # jax.jvp its leaves are tracers too, and the default would compare the reference to itself)
+    with dyn.fast_path("always"):
+        fast, fast_s = jax.jit(lambda *a: both(*a))(plant, tangent, stretch)
+    with dyn.fast_path(False):  # a fresh function: jit's cache does not see the switch
+        ref, ref_s = jax.jit(lambda *a: both(*a))(plant, tangent, stretch)
     for fn in FUNCS:
-        f = lambda p, fn=fn: getattr(dyn, fn)(p, *_args(fn, q, qd, qdd))  # noqa: E731
-        fast = jax.jvp(f, (plant,), (tangent,))[1]
-        with dyn.fast_path(False):
-            ref = jax.jvp(f, (plant,), (tangent,))[1]
-        np.testing.assert_allclose(fast, ref, atol=1e-10 * (1 + np.abs(ref).max()), err_msg=fn)
+        np.testing.assert_allclose(fast[fn], ref[fn], atol=1e-10 * (1 + np.abs(ref[fn]).max()), err_msg=fn)
+    assert np.abs(np.asarray(fast["gravity"])).max() > 0.1  # a rotation of the base moves gravity
+    assert np.abs(np.asarray(fast_s["gravity"]) - np.asarray(ref_s["gravity"])).max() > 0.01
 
 
 def test_vmap_over_plants_and_float32():
@@ -159,17 +172,17 @@ def test_vmap_over_plants_and_float32():
     masses = plant.mass[None] * jnp.linspace(0.8, 1.2, 4)[:, None]
     batch = jax.vmap(lambda m: dataclasses.replace(plant, mass=m))(masses)
     q = jnp.linspace(-1.0, 1.0, 6)
-    with dyn.fast_path("always"):
-        fast = jax.vmap(lambda p: dyn.forward_dynamics(p, q, q, q))(batch)
-    with dyn.fast_path(False):
-        ref = jax.vmap(lambda p: dyn.forward_dynamics(p, q, q, q))(batch)
+    with dyn.fast_path("always"):  # jitted: eager, the unrolled path dispatches op by op
+        fast = jax.jit(jax.vmap(lambda p: dyn.forward_dynamics(p, q, q, q)))(batch)
+    with dyn.fast_path(False):  # a fresh function: jit's cache does not see the switch
+        ref = jax.jit(jax.vmap(lambda p: dyn.forward_dynamics(p, q, q, q)))(batch)
     np.testing.assert_allclose(fast, ref, atol=1e-10 * (1 + np.abs(ref).max()))
     p32 = jax.tree.map(lambda x: x.astype(jnp.float32), plant)
     q32 = q.astype(jnp.float32)
     out = jax.jit(dyn.forward_dynamics)(p32, q32, q32, q32)
     assert out.dtype == jnp.float32
     with dyn.fast_path(False):
-        nominal = dyn.forward_dynamics(plant, q, q, q)
+        nominal = jax.jit(lambda q: dyn.forward_dynamics(plant, q, q, q))(q)
     np.testing.assert_allclose(out, nominal, rtol=2e-3, atol=2e-3 * np.abs(nominal).max())
 
 
