@@ -32,15 +32,19 @@ def _lax_operands(a, b):
         return (_constant_like(a, b), b) if _strong_inexact(b) else None
     if type(b) is float:
         return (a, _constant_like(b, a)) if _strong_inexact(a) else None
-    if (getattr(a, "dtype", None) is not None and getattr(b, "dtype", None) == a.dtype
-            and a.shape == b.shape and jnp.issubdtype(a.dtype, jnp.inexact)):
+    if _inexact_array(a) and getattr(b, "dtype", None) == a.dtype and a.shape == b.shape:
         return a, b
     return None
 
 
+def _inexact_array(x) -> bool:
+    return getattr(x, "dtype", None) is not None and jnp.issubdtype(x.dtype, jnp.inexact)
+
+
 def _strong_inexact(x) -> bool:
+    """An inexact tracer or array that is not weakly typed (numpy arrays have no aval: False)."""
     aval = getattr(x, "aval", None)
-    return aval is not None and not aval.weak_type and jnp.issubdtype(aval.dtype, jnp.inexact)
+    return aval is not None and not aval.weak_type and _inexact_array(x)
 
 
 def _constant_like(c: float, x):
@@ -53,7 +57,7 @@ def _binary(fast, slow, a, b):
 
 
 def _unary(fast, slow, x):
-    return fast(x) if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.inexact) else slow(x)
+    return fast(x) if _inexact_array(x) else slow(x)
 
 
 def is_zero(x) -> bool:

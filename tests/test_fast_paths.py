@@ -64,6 +64,16 @@ def _close(fast, ref, what):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-10 * (1 + np.abs(b).max()), err_msg=f"{what} {k}")
 
 
+def _on_paths(mode, f, *args):
+    """``f(*args)`` jitted under ``fast_path(mode)`` and under the reference path (a fresh
+    function each time: jit's cache does not see the switch)."""
+    with dyn.fast_path(mode):
+        fast = jax.jit(lambda *a: f(*a))(*args)
+    with dyn.fast_path(False):
+        ref = jax.jit(lambda *a: f(*a))(*args)
+    return fast, ref
+
+
 @pytest.mark.parametrize("name", list(PLANTS))
 def test_values_match_reference(name):
     """Constant plant (closed over: constants folded, zeros pruned) and traced plant."""
@@ -71,10 +81,8 @@ def test_values_match_reference(name):
     x = _states(plant.dof)
     constant = jax.jit(lambda *a: _all(plant, *a))
     fast_c = constant(*x)
-    with dyn.fast_path("always"):  # by default a traced plant takes the reference path
-        fast_t = jax.jit(lambda p, *a: _all(p, *a))(plant, *x)
-    with dyn.fast_path(False):  # a fresh function: jit's cache does not see the switch
-        ref = jax.jit(lambda p, *a: _all(p, *a))(plant, *x)
+    # by default a traced plant takes the reference path
+    fast_t, ref = _on_paths("always", _all, plant, *x)
     _close(fast_c, ref, "constant plant")
     _close(fast_t, ref, "traced plant")
 
@@ -127,10 +135,7 @@ def test_gradients_match_reference(name):
     if name in TRACED_GEOMETRY_GRADS:  # the unrolled derivatives, also for a traced plant
         cases.append(("traced plant", _grads, (plant, q, qd, qdd), "always"))
     for what, grads, args, mode in cases:
-        with dyn.fast_path(mode):
-            fast = jax.jit(lambda *a: grads(*a))(*args)
-        with dyn.fast_path(False):  # a fresh function: jit's cache does not see the switch
-            ref = jax.jit(lambda *a: grads(*a))(*args)
+        fast, ref = _on_paths(mode, grads, *args)
         for fn in GRAD_FUNCS:
             leaves_f, leaves_r = jax.tree.leaves(fast[fn]), jax.tree.leaves(ref[fn])
             _close(dict(enumerate(leaves_f)), dict(enumerate(leaves_r)), f"{fn}, {what}")
@@ -156,10 +161,7 @@ def test_base_rotation_tangent():
     both = lambda p, t, s: (tangents(p, t), tangents(p, s))  # noqa: E731
     # the plant is a jit argument (traced): "always" takes the unrolled path (under a plain
     # jax.jvp its leaves are tracers too, and the default would compare the reference to itself)
-    with dyn.fast_path("always"):
-        fast, fast_s = jax.jit(lambda *a: both(*a))(plant, tangent, stretch)
-    with dyn.fast_path(False):  # a fresh function: jit's cache does not see the switch
-        ref, ref_s = jax.jit(lambda *a: both(*a))(plant, tangent, stretch)
+    (fast, fast_s), (ref, ref_s) = _on_paths("always", both, plant, tangent, stretch)
     for fn in FUNCS:
         np.testing.assert_allclose(fast[fn], ref[fn], atol=1e-10 * (1 + np.abs(ref[fn]).max()), err_msg=fn)
     assert np.abs(np.asarray(fast["gravity"])).max() > 0.1  # a rotation of the base moves gravity
@@ -172,10 +174,8 @@ def test_vmap_over_plants_and_float32():
     masses = plant.mass[None] * jnp.linspace(0.8, 1.2, 4)[:, None]
     batch = jax.vmap(lambda m: dataclasses.replace(plant, mass=m))(masses)
     q = jnp.linspace(-1.0, 1.0, 6)
-    with dyn.fast_path("always"):  # jitted: eager, the unrolled path dispatches op by op
-        fast = jax.jit(jax.vmap(lambda p: dyn.forward_dynamics(p, q, q, q)))(batch)
-    with dyn.fast_path(False):  # a fresh function: jit's cache does not see the switch
-        ref = jax.jit(jax.vmap(lambda p: dyn.forward_dynamics(p, q, q, q)))(batch)
+    # jitted: eager, the unrolled path dispatches op by op
+    fast, ref = _on_paths("always", jax.vmap(lambda p: dyn.forward_dynamics(p, q, q, q)), batch)
     np.testing.assert_allclose(fast, ref, atol=1e-10 * (1 + np.abs(ref).max()))
     p32 = jax.tree.map(lambda x: x.astype(jnp.float32), plant)
     q32 = q.astype(jnp.float32)
