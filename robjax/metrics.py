@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from robjax._checks import is_concrete
+from robjax._max import max_at_argmax
 
 __all__ = [
     "ise",
@@ -189,7 +190,7 @@ def peak_error(t, e, *, per_joint=False):
     """
     t, e = _check_signals(t, e=e)
     a = jnp.abs(e)
-    return jnp.max(a, axis=0) if per_joint else jnp.max(a)
+    return max_at_argmax(a, axis=0) if per_joint else max_at_argmax(a)  # robjax._max: why
 
 
 # --- control effort -----------------------------------------------------------------------

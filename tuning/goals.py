@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from robjax import metrics
+from robjax._max import max_at_argmax
 
 _KINDS = ("rollout", "model")
 
@@ -105,7 +106,7 @@ def effort(*, weight=1.0, risk=None, name="effort") -> Goal:
 
 def peak_torque(*, weight=1.0, risk=None, name="peak_torque") -> Goal:
     """max_t max_i |τ_i| of the commanded torque (a constraint against an effort limit)."""
-    return Goal(name, lambda tr, g: jnp.max(jnp.abs(tr.tau_command)), weight=weight, risk=risk)
+    return Goal(name, lambda tr, g: max_at_argmax(jnp.abs(tr.tau_command)), weight=weight, risk=risk)
 
 
 def energy(*, weight=1.0, risk=None, name="energy") -> Goal:
@@ -188,7 +189,7 @@ def decay_violation(min_decay: float, *, weight=1.0, risk=None, temperature=None
     ``temperature`` T a smooth max T logΣexp(·/T)."""
     def f(plant, law, gains, q_eq, dt):
         v = min_decay + jnp.real(closed_loop_poles(plant, law, gains, q_eq, dt))
-        return jnp.max(v) if temperature is None else temperature * jax.scipy.special.logsumexp(v / temperature)
+        return max_at_argmax(v) if temperature is None else temperature * jax.scipy.special.logsumexp(v / temperature)
     return Goal(name, f, kind="model", weight=weight, risk=risk, params={"min_decay": min_decay})
 
 
@@ -198,7 +199,7 @@ def damping_violation(min_damping: float, *, weight=1.0, risk=None, name="dampin
         p = closed_loop_poles(plant, law, gains, q_eq, dt)
         wn = jnp.abs(p)
         zeta = -jnp.real(p) / jnp.where(wn > 0, wn, 1.0)
-        return jnp.max(min_damping - zeta)
+        return max_at_argmax(min_damping - zeta)
     return Goal(name, f, kind="model", weight=weight, risk=risk, params={"min_damping": min_damping})
 
 

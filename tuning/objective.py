@@ -18,6 +18,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 from jax.flatten_util import ravel_pytree
 
 from tuning import params as _params
@@ -68,9 +69,9 @@ def sample_values_raw(problem, x, plant, goals=None, task=None):
     roll = [g for g in goals if g.kind == "rollout"]
     vals = {}
 
-    def per_task(t):  # the rollout also gives the peak error used to detect divergence
-        tr = rollout(problem, plant, gains, t)
-        return [jnp.asarray(g.fn(tr, gains)) for g in roll], jnp.max(jnp.abs(tr.q_ref - tr.q))
+    def per_task(t):  # the rollout also gives the peak error used to detect divergence (not
+        tr = rollout(problem, plant, gains, t)  # differentiated: robjax._max says why it must not be)
+        return [jnp.asarray(g.fn(tr, gains)) for g in roll], lax.stop_gradient(jnp.max(jnp.abs(tr.q_ref - tr.q)))
 
     outs, peaks = jax.vmap(per_task)(tasks)
     for g, v in zip(roll, outs):

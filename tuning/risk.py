@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from robjax import metrics
+from robjax._max import max_at_argmax
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,7 +80,7 @@ class Worst:
     name = "worst"
 
     def __call__(self, x):
-        return jnp.max(x)
+        return max_at_argmax(x)  # its derivative a gather (robjax._max)
 
     def to_dict(self):
         return {"name": "worst"}
