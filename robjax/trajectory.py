@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from robjax._checks import is_concrete, require_finite, require_positive
+from robjax._max import max_at_argmax
 from robjax._pytree import pytree_dataclass
 
 __all__ = [
@@ -440,7 +441,7 @@ def _trapezoidal_plan(q0, qf, vmax, amax):
     t_tri = 2.0 * _safe_sqrt(d / amax)
     t_trap = d / vmax + vmax / amax
     t_min = jnp.where(triangular, t_tri, t_trap)
-    T = jnp.max(t_min)
+    T = max_at_argmax(t_min)  # its derivative a gather (robjax._max)
     v_peak = jnp.where(triangular, _safe_sqrt(d * amax), vmax)
     slowest = t_min >= T
     disc = jnp.where(slowest, 1.0, (amax * T) ** 2 - 4.0 * amax * d)

@@ -23,6 +23,7 @@ from jax.flatten_util import ravel_pytree
 
 from robjax import dynamics as dyn
 from robjax import integrators
+from robjax._max import max_at_argmax
 from robjax.control.protocol import Measurement, Reference
 
 
@@ -135,7 +136,7 @@ def pole_summary(poles) -> PoleSummary:
     poles = jnp.asarray(poles)
     wn = jnp.abs(poles)
     zeta = -jnp.real(poles) / jnp.where(wn > 0, wn, 1.0)
-    margin = -jnp.max(jnp.real(poles))
+    margin = -max_at_argmax(jnp.real(poles))  # its derivative a gather (robjax._max)
     return PoleSummary(poles, zeta, wn, margin, margin > 0)
 
 
