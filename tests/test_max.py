@@ -54,7 +54,7 @@ def test_peak_error_of_vmapped_rollout_differentiates_to_finite_values():
     kps = jnp.full((4, 1), 10.0)
 
     def batched(kps, cot):
-        vals, vjp = jax.vjp(lambda k: jax.vmap(peak)(k, Ms), kps)
+        _, vjp = jax.vjp(lambda k: jax.vmap(peak)(k, Ms), kps)
         return vjp(cot)[0]
 
     g = jax.jit(batched)(kps, jnp.array([1.0, 0.0, 1.0, 1.0]))

@@ -183,13 +183,18 @@ def closed_loop_poles(plant, law, gains, q_eq, dt):
     return sampled_closed_loop(plant, law, gains, q_eq, dt=dt)[1]
 
 
+def max_or_smooth_max(v, temperature=None):
+    """max_i v_i (a gather at argmax: robjax._max), or with ``temperature`` T the smooth max
+    T log Σ exp(v_i / T) (≥ the max, within T log n of it)."""
+    return max_at_argmax(v) if temperature is None else temperature * jax.scipy.special.logsumexp(v / temperature)
+
+
 def decay_violation(min_decay: float, *, weight=1.0, risk=None, temperature=None,
                     name="decay_violation") -> Goal:
     """max_i (σ_min + Re p_i) (≤ 0 iff every pole decays at least at σ_min); with
     ``temperature`` T a smooth max T logΣexp(·/T)."""
     def f(plant, law, gains, q_eq, dt):
-        v = min_decay + jnp.real(closed_loop_poles(plant, law, gains, q_eq, dt))
-        return max_at_argmax(v) if temperature is None else temperature * jax.scipy.special.logsumexp(v / temperature)
+        return max_or_smooth_max(min_decay + jnp.real(closed_loop_poles(plant, law, gains, q_eq, dt)), temperature)
     return Goal(name, f, kind="model", weight=weight, risk=risk, params={"min_decay": min_decay})
 
 

@@ -24,8 +24,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from robjax._max import max_at_argmax
-from tuning.goals import Goal, closed_loop_poles
+from tuning.goals import Goal, closed_loop_poles, max_or_smooth_max
 
 
 def _freeze(law, gains, measurement, reference):
@@ -72,8 +71,8 @@ def frozen_stability(configurations, min_decay: float = 0.0, *, times=None, temp
         raise ValueError(f"times must be ({qs.shape[0]},), got shape {jnp.shape(times)}")
 
     def f(plant, law, gains, q_eq, dt):
-        v = min_decay + jnp.real(frozen_poles(plant, law, gains, qs, times, dt)).ravel()
-        return max_at_argmax(v) if temperature is None else temperature * jax.scipy.special.logsumexp(v / temperature)
+        return max_or_smooth_max(min_decay + jnp.real(frozen_poles(plant, law, gains, qs, times, dt)).ravel(),
+                                 temperature)
 
     return Goal(name, f, kind="model", weight=weight, risk=risk,
                 params={"min_decay": min_decay, "n_configurations": int(qs.shape[0])})
