@@ -298,3 +298,19 @@ def test_matrix_gain_is_elementwise_and_compiles_without_a_dot():
     kps = jnp.array([[25.0, 16.0], [36.0, 9.0]])
     text = jax.jit(jax.vmap(jax.value_and_grad(loss))).lower(kps).compile().as_text()
     assert " dot(" not in text
+
+
+def test_zero_friction_pruned_under_jit():
+    """A constant plant's zero friction terms are pruned when the dynamics are traced under
+    jit too (the joint-side coefficients G^2 f_v, |G| f_c were staged as traced values there,
+    so a frictionless arm paid tanh(qd / w) * 0 per joint and step); a Coulomb term keeps
+    its tanh and its value."""
+    q, qd, tau = jnp.array([0.3, -0.2]), jnp.array([0.5, -1.0]), jnp.array([1.0, 2.0])
+    rough = plants.planar(2, viscous=[0.1, 0.0], coulomb=[[0.5, -0.4], [0.0, 0.0]])
+    for arm, tanhs in ((plants.planar(2), 0), (rough, 1)):
+        fd = jax.jit(lambda q, qd, tau, arm=arm: dyn.forward_dynamics(arm, q, qd, tau))
+        text = fd.lower(q, qd, tau).compile().as_text()
+        assert text.count(" tanh(") == tanhs, arm.coulomb
+        with dyn.fast_path(False):
+            want = dyn.forward_dynamics(arm, q, qd, tau)
+        np.testing.assert_allclose(fd(q, qd, tau), want, rtol=1e-12, atol=1e-12)

@@ -335,11 +335,12 @@ def friction(chain, qd):
     each joint's terms are written out and the zero ones pruned: XLA may not drop tanh(.) * 0
     (IEEE), so a frictionless arm would still pay one tanh per joint and step."""
     n = chain.dof
-    _, fv, fc = chain._joint_side_motor()
-    fv, fc, w = _leaf(fv), _leaf(fc), _leaf(chain.coulomb_width)
-    if not all(isinstance(x, np.ndarray) for x in (fv, fc, w)):
+    if not all(is_concrete(x) for x in (chain.gear_ratio, chain.viscous, chain.coulomb, chain.coulomb_width)):
         f = chain.friction(qd)
         return [f[i] for i in range(n)]
+    with jax.ensure_compile_time_eval():  # G^2 f_v, |G| f_c as values even under jit (else traced)
+        _, fv, fc = (_leaf(x) for x in chain._joint_side_motor())
+    w = _leaf(chain.coulomb_width)
     out = []
     for i in range(n):
         f = s.mul(s.constant(float(fv[i])), qd[i])
