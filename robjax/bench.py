@@ -102,18 +102,49 @@ the best of 3 sub-millisecond calls is mostly scheduler noise on a shared 2-core
 def _timeit(fn, *args, repeats=3):
     """(best seconds of a call after the first, seconds of the first call): the best of at
     least ``repeats`` calls, more while their total is under :data:`MIN_TIMED_S`."""
+    first = _first_call(fn, *args)
+    return _best_call(fn, *args, repeats=repeats), first
+
+
+def _first_call(fn, *args):
+    """Seconds of one blocking call (the first: trace + compile + run)."""
     import jax
 
     t0 = time.perf_counter()
     jax.block_until_ready(fn(*args))
-    first = time.perf_counter() - t0
+    return time.perf_counter() - t0
+
+
+def _best_call(fn, *args, repeats=3):
+    """Best seconds of at least ``repeats`` blocking calls, more while they total under
+    :data:`MIN_TIMED_S` (at most 200)."""
+    import jax
+
     best, total, calls = math.inf, 0.0, 0
     while calls < repeats or (total < MIN_TIMED_S and calls < 200):
         t0 = time.perf_counter()
         jax.block_until_ready(fn(*args))
         dt = time.perf_counter() - t0
         best, total, calls = min(best, dt), total + dt, calls + 1
-    return best, first
+    return best
+
+
+ALTERNATING_ROUNDS = 5
+"""Rounds of :func:`_timeit_alternating`: each times every function once (best of its calls)."""
+
+
+def _timeit_alternating(cases, repeats=3, rounds=ALTERNATING_ROUNDS):
+    """[(best, first)] of each ``(fn, args)`` in ``cases``, as :func:`_timeit` but timed in
+    alternation (after every first call, ``rounds`` rounds of one :func:`_best_call` per
+    function; the best over the rounds): on a shared machine whose speed drifts over seconds
+    a ratio of two functions timed one after the other measures the drift, timed in
+    alternation both see the same states."""
+    firsts = [_first_call(fn, *args) for fn, args in cases]
+    best = [math.inf] * len(cases)
+    for _ in range(rounds):
+        for i, (fn, args) in enumerate(cases):
+            best[i] = min(best[i], _best_call(fn, *args, repeats=repeats))
+    return list(zip(best, firsts))
 
 
 def _robot(name, dtype):
@@ -172,11 +203,10 @@ def rollout_fn(plant, law, gains, reference, n, dtype, steps, sim=None, guard=Tr
     return jax.jit(jax.vmap(one))
 
 
-def measure_rollout(robot, law_name, dtype_name, B, steps, repeats, fast=True, guard=True):
-    """One rollout row; ``guard=False``: without the divergence guard (``state_bound=None``)."""
+def rollout_case(robot, law_name, dtype_name, B, steps, guard=True):
+    """(jitted rollout, q0 batch, row fields) of one rollout row (:func:`rollout_fn`);
+    ``guard=False``: without the divergence guard (``state_bound=None``)."""
     import jax.numpy as jnp
-
-    from robjax import dynamics
 
     dtype = jnp.dtype(dtype_name)
     plant = _robot(robot, dtype)
@@ -184,11 +214,41 @@ def measure_rollout(robot, law_name, dtype_name, B, steps, repeats, fast=True, g
     law, gains = _law(law_name, plant, n, dtype)
     _, ref = _setpoint(n, dtype)
     f = rollout_fn(plant, law, gains, ref, n, dtype, steps, guard=guard)
-    q0 = _q0(B, n, dtype)
+    return f, _q0(B, n, dtype), dict(robot=robot, law=law_name, dtype=dtype_name, batch=B, steps=steps, guarded=guard)
+
+
+def rollout_row(fields, fast, best, first):
+    """A rollout row from :func:`rollout_case`'s fields and its timings."""
+    return dict(fields, fast_path=fast, env_steps_per_s=fields["batch"] * fields["steps"] / best, run_s=best,
+                first_call_s=first)
+
+
+def measure_rollout(robot, law_name, dtype_name, B, steps, repeats, fast=True, guard=True):
+    """One rollout row; ``guard=False``: without the divergence guard (``state_bound=None``)."""
+    from robjax import dynamics
+
+    f, q0, fields = rollout_case(robot, law_name, dtype_name, B, steps, guard=guard)
     with dynamics.fast_path(fast):
         best, first = _timeit(f, q0, repeats=repeats)
-    return dict(robot=robot, law=law_name, dtype=dtype_name, batch=B, steps=steps,
-                fast_path=fast, guarded=guard, env_steps_per_s=B * steps / best, run_s=best, first_call_s=first)
+    return rollout_row(fields, fast, best, first)
+
+
+def measure_hand_comparison(B, steps, repeats, guarded=True):
+    """The hand-written 2-link loop and robjax on the same arm (PD, float32, fast path),
+    with the divergence guard (when ``guarded``) and without it (the hand loop has none),
+    timed in alternation (:func:`_timeit_alternating`).  Returns (hand row, [robjax rows])."""
+    from robjax import dynamics
+
+    cases = [(hand_two_link(B, steps), (_q0(B, 2, "float32"),))]
+    fields = []
+    for guard in ((True, False) if guarded else (False,)):
+        f, q0, fl = rollout_case("planar2", "PD", "float32", B, steps, guard=guard)
+        cases.append((f, (q0,)))
+        fields.append(fl)
+    with dynamics.fast_path(True):
+        (h_best, h_first), *timed = _timeit_alternating(cases, repeats=repeats)
+    hand = dict(batch=B, steps=steps, env_steps_per_s=B * steps / h_best, first_call_s=h_first)
+    return hand, [rollout_row(fl, True, best, first) for fl, (best, first) in zip(fields, timed)]
 
 
 # ----------------------------------------------------------------------------- baselines
@@ -705,7 +765,8 @@ def markdown(res: dict) -> str:
              f"XLA_FLAGS: `{e.get('xla_flags') or '(none)'}`",
              f"semi-implicit Euler, dt = 1 ms, set-point tracking from q0 ~ 0.1 N(0, 1); times: best of "
              f"{res['config']['repeats']} calls after the first (more while they add up to under "
-             f"{MIN_TIMED_S} s); env-steps/s = batch x steps / time.", "",
+             f"{MIN_TIMED_S} s; the hand-written loop and robjax on its arm timed in alternation, "
+             f"{ALTERNATING_ROUNDS} rounds); env-steps/s = batch x steps / time.", "",
              "## Ratios against the issue's targets", "",
              "| ratio | value | target | met |", "| --- | ---: | ---: | :---: |"]
     for r in res["ratios"]:
@@ -934,21 +995,18 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
         hand = []
         sizes = sorted({(B, cfg["hand_steps"]) for B in cfg["hand_batches"]} | {(e[3], e[4]) for e in cfg["extra"]})
         for B, T in sizes:
-            h = attempt(f"hand B={B} T={T}", lambda: _timeit(hand_two_link(B, T), _q0(B, 2, "float32"), repeats=cfg["repeats"]))
-            if h:
-                hand.append(dict(batch=B, steps=T, env_steps_per_s=B * T / h[0], first_call_s=h[1]))
-                log(f"hand-written 2-link B={B} T={T}: {B * T / h[0]:.3g}")
             # robjax on the same arm, with the divergence guard (the default) and without it
-            # (the hand loop has none), timed right after the hand loop
-            if not _find(res["rollouts"], robot="planar2", law="PD", dtype="float32", batch=B, steps=T, fast_path=True):
-                r = rollout(f"rollout planar2 PD float32 {B} T={T}", "planar2", "PD", "float32", B, T, cfg["repeats"])
-                if r:
-                    log(f"robjax 2-link (guarded) B={B} T={T}: {r['env_steps_per_s']:.3g}")
-            u = attempt(f"unguarded planar2 B={B} T={T}",
-                        lambda: measure_rollout("planar2", "PD", "float32", B, T, cfg["repeats"], guard=False))
-            if u:
-                res["unguarded"].append(u)
-                log(f"robjax 2-link, state_bound=None, B={B} T={T}: {u['env_steps_per_s']:.3g}")
+            # (the hand loop has none), timed in alternation with the hand loop
+            guarded = not _find(res["rollouts"], robot="planar2", law="PD", dtype="float32", batch=B, steps=T, fast_path=True)
+            out = attempt(f"hand B={B} T={T}", lambda: measure_hand_comparison(B, T, cfg["repeats"], guarded=guarded))
+            if not out:
+                continue
+            h, rows = out
+            hand.append(h)
+            log(f"hand-written 2-link B={B} T={T}: {h['env_steps_per_s']:.3g}")
+            for r in rows:
+                res["rollouts" if r["guarded"] else "unguarded"].append(r)
+                log(f"robjax 2-link ({'guarded' if r['guarded'] else 'state_bound=None'}) B={B} T={T}: {r['env_steps_per_s']:.3g}")
         res["baselines"]["hand_two_link"] = hand
         save(res)
     if "profile" in sections:
