@@ -314,3 +314,20 @@ def test_zero_friction_pruned_under_jit():
         with dyn.fast_path(False):
             want = dyn.forward_dynamics(arm, q, qd, tau)
         np.testing.assert_allclose(fd(q, qd, tau), want, rtol=1e-12, atol=1e-12)
+
+
+def test_joint_trig_computed_once_per_joint_on_cpu():
+    """The Puma 560's batched forward dynamics evaluates each joint's cos and sin once
+    (_unrolled.kinematics pins them on CPU; XLA's fusion had recomputed them in every
+    fusion reading them: 67 sines, 63 cosines per PD step), values unchanged."""
+    if jax.default_backend() != "cpu":
+        pytest.skip("the pinning is XLA:CPU's")
+    arm = PLANTS["puma560"]
+    q = jnp.linspace(-1.0, 1.0, 24).reshape(4, 6)
+    qd, tau = jnp.cos(q), jnp.sin(2 * q)
+    fd = jax.jit(jax.vmap(lambda q, qd, tau: dyn.forward_dynamics(arm, q, qd, tau)))
+    text = fd.lower(q, qd, tau).compile().as_text()
+    assert text.count(" sine(") <= arm.dof and text.count(" cosine(") <= arm.dof
+    with dyn.fast_path(False):
+        want = jax.vmap(lambda q, qd, tau: dyn.forward_dynamics(arm, q, qd, tau))(q, qd, tau)
+    np.testing.assert_allclose(fd(q, qd, tau), want, rtol=1e-10, atol=1e-10)

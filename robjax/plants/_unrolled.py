@@ -163,13 +163,25 @@ def link_data(chain):
     return links, a0
 
 
+PIN_TRIG_MIN_DOF = 3
+"""Chains of at least this many joints :func:`materialize` each joint's cos and sin
+(:func:`kinematics`)."""
+
+
 def kinematics(links, q, snap=1e-15):
-    """(R_i, p_i) of every joint frame in its parent, for joint values q (list of scalars)."""
+    """(R_i, p_i) of every joint frame in its parent, for joint values q (list of scalars).
+    From :data:`PIN_TRIG_MIN_DOF` joints on, each joint's cos and sin are
+    :func:`materialize`\ d: XLA's CPU fusion otherwise recomputes them in every fusion that
+    reads them (Puma 560 PD step: 67 sines and 63 cosines for 6 joints); a 2-link's few
+    duplicates cost less than the divisions."""
+    pin = len(links) >= PIN_TRIG_MIN_DOF
     out = []
     for lk, qi in zip(links, q):
         if lk["rev"]:
             th, d = s.add(qi, lk["offset"]), lk["d"]
             ct, st = s.cos(th), s.sin(th)
+            if pin:
+                ct, st = materialize((ct, st), qi)
         else:
             th, d = lk["theta"], s.add(lk["d"], qi, lk["offset"])
             ct, st = s.constant(s.cos(th), snap), s.constant(s.sin(th), snap)
@@ -312,11 +324,12 @@ def materialize(tree, like):
     would recompute the CRBA and RNEA ~3 times over; it never duplicates a division, so
     dividing by a runtime one (1 + 0 * like) pins each value (one vectorised divide each).
     Elsewhere (GPU) the tree is returned unchanged: there fusion is cost-modelled and extra
-    materialisation only adds kernels."""
+    materialisation only adds kernels.  ``like`` gives the shape only (its tangent is
+    stopped: a value's tangent is d x / one, without a term in 0 * d like)."""
     if jax.default_backend() != "cpu":
         return tree
     leaves, td = jax.tree.flatten(tree)
-    one = 1.0 + 0.0 * like
+    one = 1.0 + 0.0 * jax.lax.stop_gradient(like)
     return jax.tree.unflatten(td, [x if type(x) is float else x / one for x in leaves])
 
 
