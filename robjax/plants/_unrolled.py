@@ -171,7 +171,7 @@ PIN_TRIG_MIN_DOF = 3
 def kinematics(links, q, snap=1e-15):
     """(R_i, p_i) of every joint frame in its parent, for joint values q (list of scalars).
     From :data:`PIN_TRIG_MIN_DOF` joints on, each joint's cos and sin are
-    :func:`materialize`\ d: XLA's CPU fusion otherwise recomputes them in every fusion that
+    materialised (:func:`materialize`): XLA's CPU fusion otherwise recomputes them in every fusion that
     reads them (Puma 560 PD step: 67 sines and 63 cosines for 6 joints); a 2-link's few
     duplicates cost less than the divisions."""
     pin = len(links) >= PIN_TRIG_MIN_DOF
