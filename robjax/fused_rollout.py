@@ -43,7 +43,7 @@ KERNELS = ("auto", "pallas", "loop")
 
 
 def _constants(plant, kp, kd, q_ref):
-    """Python-float constants of the closed loop (ValueError naming a traced or bad one)."""
+    """The gains and reference as Python floats (ValueError naming a traced or bad one)."""
     if not isinstance(plant, SerialChain):
         raise ValueError(f"plant must be a robjax.plants.SerialChain, got {type(plant).__name__}")
     if not all(is_concrete(x) for x in jax.tree.leaves(plant)):
@@ -57,23 +57,15 @@ def _constants(plant, kp, kd, q_ref):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{name} must be finite, got {a}")
         out.append([float(x) for x in a])
-    with jax.ensure_compile_time_eval():  # concrete values even when called under jit
-        _, fv, fc = (np.asarray(x, np.float64) for x in plant._joint_side_motor())
-    friction = ([float(x) for x in fv], [tuple(float(y) for y in r) for r in fc], float(plant.coulomb_width))
-    return out, friction
+    return out
 
 
 def _step_fn(plant, kp, kd, q_ref, dt):
     """(q list, qd list) -> (q list, qd list, |q_r - q|^2): one period on scalars (arrays of
     any one shape: a kernel block or the whole batch)."""
-    (kp, kd, qr), (fv, fc, width) = _constants(plant, kp, kd, q_ref)
+    kp, kd, qr = _constants(plant, kp, kd, q_ref)
     links, a0 = _unrolled.link_data(plant)
     n = plant.dof
-
-    def friction(i, v):  # f_v v + tanh(v / w) (c_m + c_p tanh(v / w)), as SerialChain.friction
-        t = jnp.tanh(v / width)
-        c_m, c_p = 0.5 * (fc[i][0] - fc[i][1]), 0.5 * (fc[i][0] + fc[i][1])
-        return s.add(s.mul(fv[i], v), s.mul(t, s.add(c_m, s.mul(c_p, t))))
 
     def step(q, qd):
         err = [s.sub(qr[i], q[i]) for i in range(n)]
@@ -81,7 +73,8 @@ def _step_fn(plant, kp, kd, q_ref, dt):
         kin = _unrolled.kinematics(links, q)
         M = _unrolled.crba(links, kin)
         nb = _unrolled.rnea(links, a0, kin, qd, [0.0] * n)
-        qdd = _ldlt.ldlt_solve_scalars(M, [s.sub(s.sub(tau[i], friction(i, qd[i])), nb[i]) for i in range(n)])
+        f = _unrolled.friction(plant, qd)  # the chain's friction, zero terms pruned
+        qdd = _ldlt.ldlt_solve_scalars(M, [s.sub(s.sub(tau[i], f[i]), nb[i]) for i in range(n)])
         qd = [s.add(qd[i], s.mul(dt, qdd[i])) for i in range(n)]
         q = [s.add(q[i], s.mul(dt, qd[i])) for i in range(n)]
         return q, qd, s.add(*(s.mul(e, e) for e in err))
