@@ -167,6 +167,14 @@ PIN_TRIG_MIN_DOF = 3
 """Chains of at least this many joints :func:`materialize` each joint's cos and sin
 (:func:`kinematics`)."""
 
+PIN_RNEA_MIN_DOF = 4
+"""Chains of at least this many joints pin the RNEA's per-link quantities in the
+forward-dynamics tangent (:func:`rnea`'s ``pin``, :func:`_fd_tangent`).  The 6-joint arms'
+reverse passes run ~1.5x faster for ~20 % more compile time (Puma 560 PD rollout + gradient
+compiles 4.9 -> 6.0 s in a slow phase of a 2-core VM); a 3-joint chain's gain
+(RX-60 joints 1-3, the default robjax-tune job: ~10 %, under a millisecond per gradient)
+is smaller than what its compilations would add to the job's wall time."""
+
 
 def kinematics(links, q, snap=1e-15):
     """(R_i, p_i) of every joint frame in its parent, for joint values q (list of scalars).
@@ -191,15 +199,23 @@ def kinematics(links, q, snap=1e-15):
     return out
 
 
-def rnea(links, a0, kin, qd, qdd, gravity=True):
+def rnea(links, a0, kin, qd, qdd, gravity=True, pin=None):
     """Rigid-body inverse dynamics (module docstring), armature included, as a list of
-    scalars.  ``qd`` / ``qdd`` entries may be 0.0 (pruned); ``gravity=False`` drops g."""
+    scalars.  ``qd`` / ``qdd`` entries may be 0.0 (pruned); ``gravity=False`` drops g.
+    ``pin``: None, or a traced scalar: each link's (w, wd, a) in its own frame and its wrench
+    are then :func:`materialize`-d, and so (a division transposes into a division) are their
+    cotangents in a reverse pass.  Unpinned, XLA's CPU fusion merges the transposed RNEA of
+    :func:`_fd_tangent` into a few very large kernels (Puma 560: the largest has ~1100
+    multiplies and adds per element, ~600 pinned), which run slower than the smaller pinned
+    ones even though those total more operations."""
     w, wd, acc = (0.0,) * 3, (0.0,) * 3, (a0 if gravity else (0.0,) * 3)
     wrench = []
     for lk, (R, p), v, a in zip(links, kin, qd, qdd):
         RT = s.transpose(R)
         acc = s.matvec(RT, s.vadd(acc, s.cross(wd, p), s.cross(w, s.cross(w, p))))
         w, wd = s.matvec(RT, w), s.matvec(RT, wd)
+        if pin is not None:
+            w, wd, acc = materialize((w, wd, acc), pin)
         wxz = (s.mul(w[1], v), s.neg(s.mul(w[0], v)), 0.0)  # omega x z qd
         if lk["rev"]:
             wd = (s.add(wd[0], wxz[0]), s.add(wd[1], wxz[1]), s.add(wd[2], a))
@@ -209,7 +225,7 @@ def rnea(links, a0, kin, qd, qdd, gravity=True):
         m, h, I = lk["m"], lk["h"], lk["I"]
         f = s.vadd(s.vscale(m, acc), s.cross(wd, h), s.cross(w, s.cross(w, h)))
         nn = s.vadd(s.matvec(I, wd), s.cross(w, s.matvec(I, w)), s.cross(h, acc))
-        wrench.append((f, nn))
+        wrench.append((f, nn) if pin is None else materialize((f, nn), pin))
     tau = [None] * len(links)
     F, N = (0.0,) * 3, (0.0,) * 3
     for i in reversed(range(len(links))):
@@ -293,11 +309,13 @@ def mass_matrix(chain, q):
     return pack_matrix(crba(links, kinematics(links, _split(q, chain.dof))), _dtype(chain, q))
 
 
-def rigid_inverse_dynamics(chain, q, qd, qdd, gravity=True):
+def rigid_inverse_dynamics(chain, q, qd, qdd, gravity=True, pin=False):
+    """``pin``: :func:`rnea`'s, for chains of at least :data:`PIN_RNEA_MIN_DOF` joints."""
     n = chain.dof
     links, a0 = link_data(chain)
     kin = kinematics(links, _split(q, n))
-    tau = rnea(links, a0, kin, _split(qd, n), _split(qdd, n), gravity)
+    like = q[0] if pin and n >= PIN_RNEA_MIN_DOF else None
+    tau = rnea(links, a0, kin, _split(qd, n), _split(qdd, n), gravity, pin=like)
     return pack(tau, _dtype(chain, q, qd, qdd))
 
 
@@ -389,13 +407,16 @@ def _fd_tangent(chain, q, qd, d_params, dq, dqd, dtau, qdd, factors):
     with the RNEA's tangent (friction included) and the factors of the primal solve, so the
     derivative graph is one RNEA tangent and one triangular solve instead of the tangents of
     the CRBA and the factorisation.  ``d_params``: None (the plant is constant) or a pair
-    (rebuild, traced, d_traced) - the plant rebuilt from its traced leaves and their tangents."""
+    (rebuild, traced, d_traced) - the plant rebuilt from its traced leaves and their tangents.
+    The RNEA pins its per-link quantities (:func:`rnea`'s ``pin``, :data:`PIN_RNEA_MIN_DOF`):
+    loss + gradient of PD rollouts at batch 64 (200 Euler steps) on 2 CPU cores, Puma 560
+    17.4-19.1 -> 12.2-12.8 ms and RX-60 3.6-3.7 -> 2.4-2.6 ms, values identical."""
     from robjax import _ldlt
 
     L, Dinv, dtype = factors
 
     def inv_dyn(p, a, b):
-        return rigid_inverse_dynamics(p, a, b, qdd) + friction_array(p, b)
+        return rigid_inverse_dynamics(p, a, b, qdd, pin=True) + friction_array(p, b)
 
     if d_params is None:
         d_id = jax.jvp(lambda a, b: inv_dyn(chain, a, b), (q, qd), (dq, dqd))[1]
