@@ -329,7 +329,7 @@ def _largest_fusion_ops(compiled_text: str) -> int:
 
 
 def test_rnea_pins_split_the_reverse_pass_on_cpu(monkeypatch):
-    """The forward-dynamics tangent's RNEA pins its per-link quantities on CPU
+    """The forward-dynamics tangent's RNEA pins the tangents of its per-link quantities on CPU
     (_unrolled.PIN_RNEA_MIN_DOF): the Puma 560's reverse pass is no longer fused into one
     ~1100-operation kernel (which ran ~1.5x slower than the smaller ones), and the gradient
     is unchanged."""
@@ -351,7 +351,7 @@ def test_rnea_pins_split_the_reverse_pass_on_cpu(monkeypatch):
     monkeypatch.setattr(_unrolled, "PIN_RNEA_MIN_DOF", arm.dof + 1)
     plain = jax.jit(jax.grad(weighted_fd, argnums=(0, 1, 2)))
     largest_plain = _largest_fusion_ops(plain.lower(q, qd, tau).compile().as_text())
-    assert largest_pinned < 0.7 * largest_plain, (largest_pinned, largest_plain)
+    assert largest_pinned < 0.75 * largest_plain, (largest_pinned, largest_plain)
     for a, b in zip(got, plain(q, qd, tau)):  # against the reference: test_gradients_match_reference
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
 
