@@ -316,46 +316,6 @@ def test_zero_friction_pruned_under_jit():
         np.testing.assert_allclose(fd(q, qd, tau), want, rtol=1e-12, atol=1e-12)
 
 
-def _largest_fusion_ops(compiled_text: str) -> int:
-    """Multiplies, adds and subtracts of the largest fused computation of a compiled module."""
-    import re
-
-    sizes = [0]
-    for comp in re.split(r"\n(?=\S)", compiled_text):
-        head = comp.split("\n", 1)[0]
-        if head.rstrip().endswith("{") and ("fused" in head or "fusion" in head):
-            sizes.append(sum(comp.count(f" {op}(") for op in ("multiply", "add", "subtract")))
-    return max(sizes)
-
-
-def test_rnea_pins_split_the_reverse_pass_on_cpu(monkeypatch):
-    """The forward-dynamics tangent's RNEA pins the tangents of its per-link quantities on CPU
-    (_unrolled.PIN_RNEA_MIN_DOF): the Puma 560's reverse pass is no longer fused into one
-    ~1100-operation kernel (which ran ~1.5x slower than the smaller ones), and the gradient
-    is unchanged."""
-    from robjax.plants import _unrolled
-
-    if jax.default_backend() != "cpu":
-        pytest.skip("the pinning is XLA:CPU's")
-    arm = PLANTS["puma560"]
-    q = jnp.linspace(-1.0, 1.0, 24).reshape(4, 6)
-    qd, tau = jnp.cos(q), jnp.sin(2 * q)
-    w = jnp.linspace(0.5, 2.0, 24).reshape(4, 6)
-
-    def weighted_fd(q, qd, tau):
-        return jnp.sum(w * jax.vmap(lambda a, b, c: dyn.forward_dynamics(arm, a, b, c))(q, qd, tau))
-
-    pinned = jax.jit(jax.grad(weighted_fd, argnums=(0, 1, 2)))
-    largest_pinned = _largest_fusion_ops(pinned.lower(q, qd, tau).compile().as_text())
-    got = pinned(q, qd, tau)
-    monkeypatch.setattr(_unrolled, "PIN_RNEA_MIN_DOF", arm.dof + 1)
-    plain = jax.jit(jax.grad(weighted_fd, argnums=(0, 1, 2)))
-    largest_plain = _largest_fusion_ops(plain.lower(q, qd, tau).compile().as_text())
-    assert largest_pinned < 0.75 * largest_plain, (largest_pinned, largest_plain)
-    for a, b in zip(got, plain(q, qd, tau)):  # against the reference: test_gradients_match_reference
-        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
-
-
 def test_joint_trig_computed_once_per_joint_on_cpu():
     """The Puma 560's batched forward dynamics evaluates each joint's cos and sin once
     (_unrolled.kinematics pins them on CPU; XLA's fusion had recomputed them in every

@@ -167,13 +167,6 @@ PIN_TRIG_MIN_DOF = 3
 """Chains of at least this many joints :func:`materialize` each joint's cos and sin
 (:func:`kinematics`)."""
 
-PIN_RNEA_MIN_DOF = 4
-"""Chains of at least this many joints pin the RNEA's tangents in the forward-dynamics
-tangent (:func:`rnea`'s ``pin``, :func:`_fd_tangent`).  2 CPU cores, Puma 560 PD loss +
-gradient at batch 64 (200 steps) 17.1-17.7 -> 11.5-11.9 ms, its rollout + gradient compile
-3.4 -> 4.2 s; a 3-joint chain's gain (RX-60 joints 1-3, the default robjax-tune job: under a
-millisecond per gradient) is smaller than what it adds to the job's compilations."""
-
 
 def kinematics(links, q, snap=1e-15):
     """(R_i, p_i) of every joint frame in its parent, for joint values q (list of scalars).
@@ -198,24 +191,15 @@ def kinematics(links, q, snap=1e-15):
     return out
 
 
-def rnea(links, a0, kin, qd, qdd, gravity=True, pin=None):
+def rnea(links, a0, kin, qd, qdd, gravity=True):
     """Rigid-body inverse dynamics (module docstring), armature included, as a list of
-    scalars.  ``qd`` / ``qdd`` entries may be 0.0 (pruned); ``gravity=False`` drops g.
-    ``pin``: None, or a traced scalar: the tangents of each link's (w, wd, a) in its own
-    frame and of its wrench are then pinned (:func:`pin_tangent`), and so their cotangents in
-    a reverse pass.  Unpinned, XLA's CPU fusion merges the transposed RNEA of
-    :func:`_fd_tangent` into a few very large kernels (Puma 560: the largest has ~1100
-    multiplies and adds per element, ~700 pinned), which run slower than the smaller pinned
-    ones even though those total more operations.  Pinning the primal values as well
-    (:func:`materialize`) compiles ~40 % longer for no further gain."""
+    scalars.  ``qd`` / ``qdd`` entries may be 0.0 (pruned); ``gravity=False`` drops g."""
     w, wd, acc = (0.0,) * 3, (0.0,) * 3, (a0 if gravity else (0.0,) * 3)
     wrench = []
     for lk, (R, p), v, a in zip(links, kin, qd, qdd):
         RT = s.transpose(R)
         acc = s.matvec(RT, s.vadd(acc, s.cross(wd, p), s.cross(w, s.cross(w, p))))
         w, wd = s.matvec(RT, w), s.matvec(RT, wd)
-        if pin is not None:
-            w, wd, acc = pin_tangent((w, wd, acc), pin)
         wxz = (s.mul(w[1], v), s.neg(s.mul(w[0], v)), 0.0)  # omega x z qd
         if lk["rev"]:
             wd = (s.add(wd[0], wxz[0]), s.add(wd[1], wxz[1]), s.add(wd[2], a))
@@ -225,7 +209,7 @@ def rnea(links, a0, kin, qd, qdd, gravity=True, pin=None):
         m, h, I = lk["m"], lk["h"], lk["I"]
         f = s.vadd(s.vscale(m, acc), s.cross(wd, h), s.cross(w, s.cross(w, h)))
         nn = s.vadd(s.matvec(I, wd), s.cross(w, s.matvec(I, w)), s.cross(h, acc))
-        wrench.append((f, nn) if pin is None else pin_tangent((f, nn), pin))
+        wrench.append((f, nn))
     tau = [None] * len(links)
     F, N = (0.0,) * 3, (0.0,) * 3
     for i in reversed(range(len(links))):
@@ -239,29 +223,6 @@ def rnea(links, a0, kin, qd, qdd, gravity=True, pin=None):
         t = N[2] if links[i]["rev"] else F[2]
         tau[i] = s.add(t, s.mul(links[i]["arm"], qdd[i]))
     return tau
-
-
-@jax.custom_jvp
-def _same_values(xs, like):
-    return xs
-
-
-@_same_values.defjvp
-def _same_values_jvp(primals, tangents):
-    xs, like = primals
-    return xs, materialize(tangents[0], like)
-
-
-def pin_tangent(tree, like):
-    """``tree`` unchanged, its tangent :func:`materialize`-d (on CPU): in a reverse pass the
-    cotangent is pinned, the primal values (recomputed there) are not."""
-    if jax.default_backend() != "cpu":
-        return tree
-    leaves, td = jax.tree.flatten(tree)
-    at = [i for i, x in enumerate(leaves) if type(x) is not float]
-    for i, x in zip(at, _same_values([leaves[i] for i in at], like) if at else []):
-        leaves[i] = x
-    return jax.tree.unflatten(td, leaves)
 
 
 def crba(links, kin):
@@ -332,13 +293,11 @@ def mass_matrix(chain, q):
     return pack_matrix(crba(links, kinematics(links, _split(q, chain.dof))), _dtype(chain, q))
 
 
-def rigid_inverse_dynamics(chain, q, qd, qdd, gravity=True, pin=False):
-    """``pin``: :func:`rnea`'s, for chains of at least :data:`PIN_RNEA_MIN_DOF` joints."""
+def rigid_inverse_dynamics(chain, q, qd, qdd, gravity=True):
     n = chain.dof
     links, a0 = link_data(chain)
     kin = kinematics(links, _split(q, n))
-    like = q[0] if pin and n >= PIN_RNEA_MIN_DOF else None
-    tau = rnea(links, a0, kin, _split(qd, n), _split(qdd, n), gravity, pin=like)
+    tau = rnea(links, a0, kin, _split(qd, n), _split(qdd, n), gravity)
     return pack(tau, _dtype(chain, q, qd, qdd))
 
 
@@ -430,14 +389,13 @@ def _fd_tangent(chain, q, qd, d_params, dq, dqd, dtau, qdd, factors):
     with the RNEA's tangent (friction included) and the factors of the primal solve, so the
     derivative graph is one RNEA tangent and one triangular solve instead of the tangents of
     the CRBA and the factorisation.  ``d_params``: None (the plant is constant) or a pair
-    (rebuild, traced, d_traced) - the plant rebuilt from its traced leaves and their tangents.
-    The RNEA pins its tangents (:func:`rnea`'s ``pin``, :data:`PIN_RNEA_MIN_DOF`)."""
+    (rebuild, traced, d_traced) - the plant rebuilt from its traced leaves and their tangents."""
     from robjax import _ldlt
 
     L, Dinv, dtype = factors
 
     def inv_dyn(p, a, b):
-        return rigid_inverse_dynamics(p, a, b, qdd, pin=True) + friction_array(p, b)
+        return rigid_inverse_dynamics(p, a, b, qdd) + friction_array(p, b)
 
     if d_params is None:
         d_id = jax.jvp(lambda a, b: inv_dyn(chain, a, b), (q, qd), (dq, dqd))[1]
