@@ -43,7 +43,7 @@ OUT_ROOT = os.path.join(HERE, "out")
 # the experiments of the README, in the order they are run; others found are run after them
 EXPECTED = ("seed_loops", "melchiorri", "taghirad", "rx60_paper", "cartesian_parallel", "puma_montecarlo",
             "gradient_vs_gradient_free", "learning_puma", "tune_robust", "tune_textbook")
-HELPERS = ("gpu_hlo_dump", "sharding_overhead", "fit_rx60", "checkpoint_memory")
+HELPERS = ("gpu_hlo_dump", "sharding_overhead", "fit_rx60", "checkpoint_memory", "reverse_profile")
 QUICK_FLAGS = ("--quick", "--small")
 FAILED = ("failed", "timeout", "interrupted")
 
