@@ -32,21 +32,11 @@ ARITH = ("multiply", "add", "subtract")
 JAXPR_ARITH = {"mul": "multiply", "add": "add", "add_any": "add", "sub": "subtract"}
 
 
-def _computations(text: str) -> dict:
-    comps = {}
-    for comp in re.split(r"\n(?=\S)", text):
-        head = comp.split("\n", 1)[0]
-        m = re.match(r"(?:ENTRY )?%?([\w.\-]+) ", head)
-        if m and head.rstrip().endswith("{"):
-            comps[m.group(1)] = comp.split("\n")[1:]
-    return comps
-
-
 def _arith(comps, name, batch) -> collections.Counter:
     """Operation elements per sample of computation ``name`` and everything it fuses or calls
     (not the bodies of loops inside it: those are loops of their own)."""
     c = collections.Counter()
-    for ln in comps.get(name, []):
+    for ln in comps.get(name, (False, []))[1]:
         m = re.search(r"= \w+\[([\d,]*)\](?:\{[^}]*\})? (\w+)\(", ln)
         if m and m.group(2) in ARITH:
             c[m.group(2)] += math.prod(int(d) for d in m.group(1).split(",") if d) / batch
@@ -58,9 +48,11 @@ def _arith(comps, name, batch) -> collections.Counter:
 def hlo_loops(text: str, batch: int) -> list[dict]:
     """One row per ``while`` loop of a compiled module: trip count, arithmetic per sample and
     iteration, its number of fusions and the five largest (multiplies per sample)."""
-    comps = _computations(text)
+    from robjax.bench import hlo_computations
+
+    comps = hlo_computations(text)
     rows = []
-    for lines in comps.values():
+    for _, lines in comps.values():
         for ln in lines:
             w = re.search(r"condition=%?([\w.\-]+), body=%?([\w.\-]+)", ln)
             if not w:
@@ -68,7 +60,7 @@ def hlo_loops(text: str, batch: int) -> list[dict]:
             trip = re.search(r"known_trip_count[^0-9]*(\d+)", ln)
             body = w.group(2)
             fusions = [_arith(comps, re.search(r"calls=%?([\w.\-]+)", b).group(1), batch)["multiply"]
-                       for b in comps[body] if " fusion(" in b]
+                       for b in comps[body][1] if " fusion(" in b]
             c = _arith(comps, body, batch)
             rows.append(dict(trip=int(trip.group(1)) if trip else None, fusions=len(fusions),
                              largest=sorted((round(f) for f in fusions), reverse=True)[:5],
@@ -105,16 +97,11 @@ def jaxpr_loops(jaxpr, batch: int) -> list[dict]:
 
 def profile(controller: str, overrides: dict) -> dict:
     import jax
-    import jax.numpy as jnp
 
-    from tuning import cli
-    from tuning import params as _params
-    from tuning.config import load_tune_config
+    from robjax.bench import tuning_job_case
     from tuning.objective import make_loss, make_loss_and_grad
 
-    prob = cli.build_problem(load_tune_config(None, overrides), controller)
-    plants, axes, n, n_real = prob.placed_samples("train", 1)
-    args = (_params.init_params(prob.free, prob.gains), plants, jnp.zeros(len(prob.constraints)), 1.0)
+    _, prob, axes, n, n_real, args = tuning_job_case(controller, overrides)
     out = dict(controller=controller, samples=n, steps=prob.steps)
     for key, fn in (("forward", make_loss(prob, axes, n_real)), ("reverse", make_loss_and_grad(prob, axes, n, n_real))):
         out[key] = dict(hlo=hlo_loops(jax.jit(fn).lower(*args).compile().as_text(), n),

@@ -509,6 +509,23 @@ def measure_gradients(robot, B, steps, repeats):
                 forward_mode_first_call_s=fm_first)
 
 
+def tuning_job_case(controller: str, overrides: dict | None = None):
+    """(config, problem, in_axes, n, n_real, args) of the default ``robjax-tune`` job
+    (``overrides``: :func:`tuning.config.load_tune_config`'s) for ``controller``, on one device:
+    what its loss and gradient (:mod:`tuning.objective`) take, ``args = (x0, plants, lam, mu)``."""
+    import jax.numpy as jnp
+
+    from tuning import cli
+    from tuning import params as _params
+    from tuning.config import load_tune_config
+
+    cfg = load_tune_config(None, overrides or {})
+    prob = cli.build_problem(cfg, controller)
+    plants, axes, n, n_real = prob.placed_samples("train", 1)
+    args = (_params.init_params(prob.free, prob.gains), plants, jnp.zeros(len(prob.constraints)), 1.0)
+    return cfg, prob, axes, n, n_real, args
+
+
 def measure_tuning_gradient(controller: str, repeats: int) -> dict:
     """Reverse-mode cost at the tuning batch size: the default ``robjax-tune`` problem
     (``tuning/configs/default.toml``: RX-60, 16 training samples, 300 RK4 steps) - its loss
@@ -516,20 +533,12 @@ def measure_tuning_gradient(controller: str, repeats: int) -> dict:
     :func:`tuning.tune` calls every iteration) against its loss alone
     (:func:`tuning.objective.make_loss`), one device."""
     import jax
-    import jax.numpy as jnp
 
-    from tuning import cli
     from tuning import params as _params
-    from tuning.config import load_tune_config
     from tuning.objective import make_loss, make_loss_and_grad
     from tuning.solver import gradient_mode
 
-    cfg = load_tune_config(None, {})
-    prob = cli.build_problem(cfg, controller)
-    plants, axes, n, n_real = prob.placed_samples("train", 1)
-    x = _params.init_params(prob.free, prob.gains)
-    lam = jnp.zeros(len(prob.constraints))
-    args = (x, plants, lam, 1.0)
+    cfg, prob, axes, n, n_real, args = tuning_job_case(controller)
     out = {}
     for key, fn in (("forward", make_loss(prob, axes, n_real)), ("reverse", make_loss_and_grad(prob, axes, n, n_real)),
                     ("forward_mode", make_loss_and_grad(prob, axes, n, n_real, mode="forward"))):
@@ -863,6 +872,19 @@ def _launches(g: dict) -> str:
     return "" if not n else f"{n['forward']} / {n['reverse']} / {n['forward_mode']}"
 
 
+def hlo_computations(compiled_text: str) -> dict:
+    """``{name: (is the entry, body lines)}`` of every computation of a compiled HLO module's text."""
+    import re
+
+    comps = {}
+    for comp in re.split(r"\n(?=\S)", compiled_text):
+        head = comp.split("\n", 1)[0]
+        m = re.match(r"(ENTRY )?%?([\w.\-]+) ", head)
+        if m and head.rstrip().endswith("{"):
+            comps[m.group(2)] = (bool(m.group(1)), comp.split("\n")[1:])
+    return comps
+
+
 def launch_count(compiled_text: str) -> dict:
     """Kernels one call of a compiled module launches: the fusions, custom calls, dots and copies of
     its entry, plus every ``while`` body's (and condition's) kernels times the loop's known
@@ -875,20 +897,15 @@ def launch_count(compiled_text: str) -> dict:
     import re
 
     comps, order = {}, []
-    for comp in re.split(r"\n(?=\S)", compiled_text):
-        head = comp.split("\n", 1)[0]
-        m = re.match(r"(ENTRY )?%?([\w.\-]+) ", head)
-        if not m or not head.rstrip().endswith("{"):
-            continue
-        body = comp.split("\n")[1:]
+    for name, (entry, body) in hlo_computations(compiled_text).items():
         kernels = sum(bool(re.search(r"= [^=]*? (fusion|custom-call|copy|dot)\(", ln)) for ln in body)
         whiles = [(w.group(1), w.group(2), int(t.group(1)) if (t := re.search(r"known_trip_count[^0-9]*(\d+)", ln)) else None)
                   for ln in body if (w := re.search(r"condition=%?([\w.\-]+), body=%?([\w.\-]+)", ln))]
         calls = [(c.group(1), 'xla_cpu_small_call="true"' in ln)
                  for ln in body if re.search(r"= [^=]*? call\(", ln) and (c := re.search(r"to_apply=%?([\w.\-]+)", ln))]
-        comps[m.group(2)] = (kernels, whiles, calls)
-        if m.group(1):
-            order.insert(0, m.group(2))
+        comps[name] = (kernels, whiles, calls)
+        if entry:
+            order.insert(0, name)
     loops = []
 
     def total(name, depth, hoisted, flat=False):
