@@ -338,6 +338,28 @@ def test_joint_trig_computed_once_per_joint_on_cpu():
     np.testing.assert_allclose(fd(q, qd, tau), want, rtol=1e-10, atol=1e-10)
 
 
+def test_two_link_mass_matrix_and_bias_are_not_pinned_on_cpu():
+    """Below _unrolled.PIN_MODEL_MIN_DOF joints M and n reach the LDL^T solve unpinned (a
+    2-link's few re-derived entries cost less than the divisions: PD rollout 13.3 -> 10.9 us
+    per step at batch 1024 on 2 CPU cores): the batched 2-link forward dynamics divides only
+    by its n pivots, a 3-link's also pins M and n; values equal the reference path's."""
+    if jax.default_backend() != "cpu":
+        pytest.skip("the pinning is XLA:CPU's")
+    from robjax.plants import _unrolled
+
+    assert _unrolled.PIN_MODEL_MIN_DOF == 3
+    for name, divides in (("planar2", lambda d: d == 2), ("planar3", lambda d: d > 3 + 9)):
+        arm = PLANTS[name]
+        q = jnp.linspace(-1.0, 1.0, 4 * arm.dof).reshape(4, arm.dof)
+        qd, tau = jnp.cos(q), jnp.sin(2 * q)
+        fd = jax.jit(jax.vmap(lambda q, qd, tau, arm=arm: dyn.forward_dynamics(arm, q, qd, tau)))
+        count = fd.lower(q, qd, tau).compile().as_text().count(" divide(")
+        assert divides(count), (name, count)
+        with dyn.fast_path(False):
+            want = jax.vmap(lambda q, qd, tau: dyn.forward_dynamics(arm, q, qd, tau))(q, qd, tau)
+        np.testing.assert_allclose(fd(q, qd, tau), want, rtol=1e-10, atol=1e-10)
+
+
 def test_forward_dynamics_gradient_reads_the_primal_joint_trig():
     """Reverse mode through the Puma 560's forward dynamics evaluates each joint's cos and
     sin once, in the primal: the tangent reads them (_unrolled.REUSE_TRIG) instead of

@@ -167,6 +167,14 @@ PIN_TRIG_MIN_DOF = 3
 """Chains of at least this many joints :func:`materialize` each joint's cos and sin
 (:func:`joint_trig`)."""
 
+PIN_MODEL_MIN_DOF = 3
+"""Chains of at least this many joints :func:`materialize` M and the bias n before the LDL^T
+solve (:func:`mass_matrix_and_bias`).  A 2-link's re-derived entries cost less than the
+divisions (2 CPU cores, one-process A/B, PD rollout float32: 0.29 -> 0.26 / 13.3 -> 10.9 /
+37.4 -> 29.0 us per step at batch 16 / 1024 / 4096; tuning loss + gradient at batch 256 2.30
+-> 2.18 ms); from 3 joints the pins win (float64 batch 256: planar 3-link 38-51 against 65-90
+us per step unpinned, RX-60 45-47 against 79-83, Puma 560 140-260 against 358-382)."""
+
 
 REUSE_TRIG = True
 """The forward-dynamics tangent reads the primal's joint cos and sin (:func:`joint_trig`,
@@ -405,12 +413,16 @@ def divide_by_one(tree, like):
 
 def mass_matrix_and_bias(chain, q, qd):
     """(M, n_rigid, trig) as scalar lists from one shared kinematics pass (trig and rotations
-    computed once): the inputs of a forward-dynamics solve, and the :func:`joint_trig` used."""
+    computed once): the inputs of a forward-dynamics solve (:func:`materialize`-d from
+    :data:`PIN_MODEL_MIN_DOF` joints), and the :func:`joint_trig` used."""
     n = chain.dof
     links, a0 = link_data(chain)
     trig = joint_trig(links, _split(q, n))
     kin = kinematics(links, _split(q, n), trig=trig)
-    return (*materialize((crba(links, kin), rnea(links, a0, kin, _split(qd, n), [0.0] * n)), q[0]), trig)
+    M, bias = crba(links, kin), rnea(links, a0, kin, _split(qd, n), [0.0] * n)
+    if n >= PIN_MODEL_MIN_DOF:
+        M, bias = materialize((M, bias), q[0])
+    return M, bias, trig
 
 
 def friction(chain, qd):
