@@ -172,8 +172,9 @@ PIN_MODEL_MIN_DOF = 3
 solve (:func:`mass_matrix_and_bias`).  A 2-link's re-derived entries cost less than the
 divisions (2 CPU cores, one-process A/B, PD rollout float32: 0.29 -> 0.26 / 13.3 -> 10.9 /
 37.4 -> 29.0 us per step at batch 16 / 1024 / 4096; tuning loss + gradient at batch 256 2.30
--> 2.18 ms); from 3 joints the pins win (float64 batch 256: planar 3-link 38-51 against 65-90
-us per step unpinned, RX-60 45-47 against 79-83, Puma 560 140-260 against 358-382)."""
+-> 2.18 ms); from 3 joints pinning wins (float64 PD rollout at batch 256, every
+:func:`materialize` pin on against none: planar 3-link 38-51 against 65-90 us per step,
+RX-60 45-47 against 79-83, Puma 560 140-260 against 358-382)."""
 
 
 REUSE_TRIG = True
