@@ -316,20 +316,21 @@ def test_zero_friction_pruned_under_jit():
         np.testing.assert_allclose(fd(q, qd, tau), want, rtol=1e-12, atol=1e-12)
 
 
-def _puma_batch_on_cpu():
-    """(Puma 560, q, qd, tau) batch of 4 for the trig counts below (CPU only: the count
-    holds where _unrolled.materialize pins the primal's cos and sin)."""
+def _batch_on_cpu(name="puma560"):
+    """(plant, q, qd, tau) batch of 4 for the op counts below (CPU only: the counts hold
+    where _unrolled.materialize pins values)."""
     if jax.default_backend() != "cpu":
         pytest.skip("the pinning is XLA:CPU's")
-    q = jnp.linspace(-1.0, 1.0, 24).reshape(4, 6)
-    return PLANTS["puma560"], q, jnp.cos(q), jnp.sin(2 * q)
+    arm = PLANTS[name]
+    q = jnp.linspace(-1.0, 1.0, 4 * arm.dof).reshape(4, arm.dof)
+    return arm, q, jnp.cos(q), jnp.sin(2 * q)
 
 
 def test_joint_trig_computed_once_per_joint_on_cpu():
     """The Puma 560's batched forward dynamics evaluates each joint's cos and sin once
     (_unrolled.joint_trig pins them on CPU; XLA's fusion had recomputed them in every
     fusion reading them: 67 sines, 63 cosines per PD step), values unchanged."""
-    arm, q, qd, tau = _puma_batch_on_cpu()
+    arm, q, qd, tau = _batch_on_cpu()
     fd = jax.jit(jax.vmap(lambda q, qd, tau: dyn.forward_dynamics(arm, q, qd, tau)))
     text = fd.lower(q, qd, tau).compile().as_text()
     assert text.count(" sine(") <= arm.dof and text.count(" cosine(") <= arm.dof
@@ -343,15 +344,11 @@ def test_two_link_mass_matrix_and_bias_are_not_pinned_on_cpu():
     2-link's few re-derived entries cost less than the divisions: PD rollout 13.3 -> 10.9 us
     per step at batch 1024 on 2 CPU cores): the batched 2-link forward dynamics divides only
     by its n pivots, a 3-link's also pins M and n; values equal the reference path's."""
-    if jax.default_backend() != "cpu":
-        pytest.skip("the pinning is XLA:CPU's")
     from robjax.plants import _unrolled
 
     assert _unrolled.PIN_MODEL_MIN_DOF == 3
     for name, divides in (("planar2", lambda d: d == 2), ("planar3", lambda d: d > 3 + 9)):
-        arm = PLANTS[name]
-        q = jnp.linspace(-1.0, 1.0, 4 * arm.dof).reshape(4, arm.dof)
-        qd, tau = jnp.cos(q), jnp.sin(2 * q)
+        arm, q, qd, tau = _batch_on_cpu(name)
         fd = jax.jit(jax.vmap(lambda q, qd, tau, arm=arm: dyn.forward_dynamics(arm, q, qd, tau)))
         count = fd.lower(q, qd, tau).compile().as_text().count(" divide(")
         assert divides(count), (name, count)
@@ -364,7 +361,7 @@ def test_forward_dynamics_gradient_reads_the_primal_joint_trig():
     """Reverse mode through the Puma 560's forward dynamics evaluates each joint's cos and
     sin once, in the primal: the tangent reads them (_unrolled.REUSE_TRIG) instead of
     recomputing them in the backward pass; the gradient equals the reference path's."""
-    arm, q, qd, tau = _puma_batch_on_cpu()
+    arm, q, qd, tau = _batch_on_cpu()
 
     def loss(q):
         return jnp.sum(jax.vmap(lambda q, qd, tau: dyn.forward_dynamics(arm, q, qd, tau))(q, qd, tau) ** 2)
