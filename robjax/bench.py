@@ -525,12 +525,13 @@ def tuning_job_case(controller: str, overrides: dict | None = None):
     return cfg, prob, axes, n, n_real, args
 
 
-def measure_tuning_gradient(controller: str, repeats: int) -> dict:
+def measure_tuning_gradient(controller: str, repeats: int, split: bool = True) -> dict:
     """Reverse-mode cost at the tuning batch size: the default ``robjax-tune`` problem
     (``tuning/configs/default.toml``: RX-60, 16 training samples, 300 RK4 steps) - its loss
     and per-sample gradient (:func:`tuning.objective.make_loss_and_grad`, what
     :func:`tuning.tune` calls every iteration) against its loss alone
-    (:func:`tuning.objective.make_loss`), one device, the three timed in alternation."""
+    (:func:`tuning.objective.make_loss`), one device, the three timed in alternation;
+    ``split``: with :func:`measure_reverse_split` (``reverse_split``)."""
     import jax
 
     from tuning import params as _params
@@ -538,6 +539,7 @@ def measure_tuning_gradient(controller: str, repeats: int) -> dict:
     from tuning.solver import gradient_mode
 
     cfg, prob, axes, n, n_real, args = tuning_job_case(controller)
+    split = measure_reverse_split(prob, axes, n, args, repeats) if split else None
     compiled, compile_s = [], []
     for fn in (make_loss(prob, axes, n_real), make_loss_and_grad(prob, axes, n, n_real),
                make_loss_and_grad(prob, axes, n, n_real, mode="forward")):
@@ -555,7 +557,50 @@ def measure_tuning_gradient(controller: str, repeats: int) -> dict:
                 tuner_mode=gradient_mode("auto", p), forward_first_call_s=fwd_first,
                 reverse_first_call_s=rev_first, forward_mode_first_call_s=fm_first,
                 launches=dict(forward=fwd_n, reverse=rev_n, forward_mode=fm_n),
-                launches_reverse_over_forward=rev_n / max(fwd_n, 1))
+                launches_reverse_over_forward=rev_n / max(fwd_n, 1),
+                **({} if split is None else dict(reverse_split=split)))
+
+
+def reverse_sweeps(prob, axes, n, args):
+    """(forward, forward sweep, backward sweep, their arguments) of a tuning problem's
+    per-sample rollouts (``per``: what :func:`tuning.objective.make_loss_and_grad`
+    differentiates), jitted: ``forward(xs, plants)``, ``sweep(xs, plants) -> (values, vjp)``
+    under ``jax.vjp`` (the rollout storing its residuals), ``back(vjp, ct)`` applying it."""
+    import jax
+    import jax.numpy as jnp
+
+    from tuning.objective import per_sample_values
+
+    x, plants = args[0], args[1]
+    per = lambda xs, p: per_sample_values(prob, p, axes)(xs)  # noqa: E731
+    xs = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), x)
+    sweep = jax.jit(lambda xs, p: jax.vjp(lambda a: per(a, p), xs))
+    return jax.jit(per), sweep, jax.jit(lambda f, ct: f(ct)), (xs, plants)
+
+
+def measure_reverse_split(prob, axes, n, args, repeats: int, rounds: int = ALTERNATING_ROUNDS) -> dict:
+    """Where a tuning problem's reverse pass spends its time (:func:`reverse_sweeps`): the
+    per-sample rollouts, their forward sweep (storing residuals: the recomputed law's inputs,
+    the dynamics' LDL^T factors) and their backward sweep (a cotangent of ones: the law
+    recomputed and transposed, the RNEA tangents transposed), timed in alternation; with the
+    bytes of the residuals the forward sweep stores."""
+    import jax
+    import jax.numpy as jnp
+
+    forward, sweep, back, (xs, plants) = reverse_sweeps(prob, axes, n, args)
+    out, vjp = sweep(xs, plants)
+    ct = jax.tree.map(jnp.ones_like, out)
+    (fwd, _), (fs, _), (bs, _) = _timeit_alternating(
+        [(forward, (xs, plants)), (sweep, (xs, plants)), (back, (vjp, ct))], repeats=repeats, rounds=rounds)
+    return dict(forward_s=fwd, forward_sweep_s=fs, backward_sweep_s=bs, forward_sweep_over_forward=fs / fwd,
+                backward_sweep_over_forward=bs / fwd, residual_bytes=residual_bytes(vjp))
+
+
+def residual_bytes(vjp) -> int:
+    """Bytes of the arrays a ``jax.vjp`` function holds (its forward sweep's residuals)."""
+    import jax
+
+    return int(sum(a.nbytes for a in jax.tree.leaves(vjp)))
 
 
 def measure_compile(robot, B, steps, fast=True):
@@ -821,6 +866,16 @@ def markdown(res: dict) -> str:
               else f"n/a ({g['n_params']} gains) | n/a")
         lines.append(f"| {g['robot']} | {g['batch']} | {g['steps']} | {g['forward_s']:.3g} | {g['reverse_s']:.3g} | "
                      f"{g['reverse_over_forward']:.2f} | {fm} | {_launches(g)} |")
+    splits = [g for g in res["gradients"] if "reverse_split" in g]
+    if splits:
+        lines += ["", "Reverse pass split (the per-sample rollouts alone, `measure_reverse_split`): forward, "
+                  "the forward sweep under `jax.vjp` (storing residuals) and the backward sweep, each jitted, in alternation.", "",
+                  "| robot | forward s | forward sweep s | x forward | backward sweep s | x forward | residual MiB |",
+                  "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        for g in splits:
+            r = g["reverse_split"]
+            lines.append(f"| {g['robot']} | {r['forward_s']:.3g} | {r['forward_sweep_s']:.3g} | {r['forward_sweep_over_forward']:.2f} | "
+                         f"{r['backward_sweep_s']:.3g} | {r['backward_sweep_over_forward']:.2f} | {r['residual_bytes'] / 2**20:.2f} |")
     lines += ["", "## Compile (first call of rollout + gradient)", "", "| robot | path | first call s | lower+compile s |",
               "| --- | --- | ---: | ---: |"]
     for c in res["compile"]:

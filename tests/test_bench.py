@@ -105,3 +105,24 @@ def test_a_run_cut_short_keeps_what_it_measured(monkeypatch):
     seen = []
     bench.run(quick=True, log=lambda s: None, save=lambda res: seen.append(len(res["gradients"])), sections=("gradients",))
     assert seen == [0, 1, 2], seen
+
+
+def test_reverse_split_times_both_sweeps_and_stores_residuals_linear_in_the_horizon():
+    """measure_reverse_split on a tiny default-job problem (PID, 2 samples): both sweeps are
+    timed, and the forward sweep's residuals grow by the same amount per added step (the
+    rollout stores each period's, no segment checkpointing)."""
+    from robjax.bench import measure_reverse_split, residual_bytes, reverse_sweeps, tuning_job_case
+
+    size = {}
+    for steps in (10, 20, 30):
+        _, prob, axes, n, _, args = tuning_job_case("pid", {"samples": 2, "trajectory": {"steps": steps}})
+        if steps == 10:
+            r = measure_reverse_split(prob, axes, n, args, repeats=1, rounds=1)
+            for k in ("forward_s", "forward_sweep_s", "backward_sweep_s"):
+                assert math.isfinite(r[k]) and r[k] > 0, (k, r)
+            assert r["backward_sweep_over_forward"] == r["backward_sweep_s"] / r["forward_s"]
+            size[steps] = r["residual_bytes"]
+        else:
+            _, sweep, _, (xs, plants) = reverse_sweeps(prob, axes, n, args)
+            size[steps] = residual_bytes(sweep(xs, plants)[1])
+    assert size[30] - size[20] == size[20] - size[10] > 0, size

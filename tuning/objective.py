@@ -149,6 +149,16 @@ def aggregate(problem, vals, lam, mu):
     return soft + al, dict(objective=soft, goals=goals, constraints=cons)
 
 
+def per_sample_values(problem, plants, axes):
+    """``per(xs) -> (J (n, K), peak (n,))``: every sample's goals for its own copy of the free
+    parameters (``xs``: x with a leading sample axis), what :func:`make_loss_and_grad`
+    differentiates (one row of the per-sample gradient each)."""
+    plants, in_axes = fold_nominal(problem, plants, axes)
+    if in_axes is None:
+        return lambda xs: jax.vmap(lambda xi: sample_values_raw(problem, xi, plants))(xs)
+    return lambda xs: jax.vmap(lambda xi, p: sample_values_raw(problem, xi, p), in_axes=(0, in_axes))(xs, plants)
+
+
 def make_loss_and_grad(problem, axes, n, n_real=None, mode="reverse"):
     """``f(x, plants, lam, mu) -> (loss, parts, grad, n_diverged)`` over ``n`` samples (jit it).
     With ``n_real < n`` the last ``n - n_real`` samples are padding (sharding over devices):
@@ -163,12 +173,7 @@ def make_loss_and_grad(problem, axes, n, n_real=None, mode="reverse"):
         raise ValueError(f"mode must be 'reverse' or 'forward', got {mode!r}")
 
     def f(x, plants, lam, mu):
-        plants, in_axes = fold_nominal(problem, plants, axes)
-        if in_axes is None:
-            per = lambda xs: jax.vmap(lambda xi: sample_values_raw(problem, xi, plants))(xs)  # noqa: E731
-        else:
-            per = lambda xs: jax.vmap(lambda xi, p: sample_values_raw(problem, xi, p),  # noqa: E731
-                                      in_axes=(0, in_axes))(xs, plants)
+        per = per_sample_values(problem, plants, axes)
         xs = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), x)
         if mode == "reverse":
             (vals, peak), vjp = jax.vjp(per, xs)
