@@ -1,10 +1,10 @@
-"""Why the Puma 560 PD rollout in float64 on a GPU runs slower per step at batch 1024 than at
-16384 (bench_gpu_h100_s22_fused.md: 250 us against 23 us per step; float32 at batch 1024:
-31 us, bench_gpu_h100.md): kernels per time step, the largest kernels and the run time at
-both batches in both precisions, with the CPU's value pins
-(``robjax.plants._unrolled.materialize``: a division by a runtime one) also applied on the
-GPU, with ``jax.lax.optimization_barrier`` in their place, and with 8 periods per loop
-iteration (``simulate(unroll=8)``: a GPU while loop pays a fixed cost per iteration).
+"""The analytic PD rollout on a GPU at batch 1024 against 16384, float64 and float32: kernels
+per time step, the largest kernels and the run time, with the pins of
+``robjax.plants._unrolled.materialize`` as they are (an optimisation barrier off the CPU,
+since session 24), with none (as before: the Puma 560 float64 ran 256 us per step at 1024
+against 24 at 16384 on an H100), with the CPU's division by a runtime one, and with 8
+periods per loop iteration (``simulate(unroll=8)``: a GPU while loop pays a fixed cost per
+iteration).  Results: experiments/results/gpu_pins_s24.md.
 
 Usage: python experiments/gpu_batch_probe.py OUT_DIR [ROBOT]   (writes gpu_batch_probe_ROBOT.json and
 the default variant's compiled HLO, gzipped, as hlo_ROBOT_DTYPE_BATCH.txt.gz)
@@ -24,18 +24,8 @@ from robjax.plants import _unrolled  # noqa: E402
 
 _default = _unrolled.materialize
 
-
-def _barrier(tree, like):
-    leaves, td = jax.tree.flatten(tree)
-    idx = [i for i, x in enumerate(leaves) if type(x) is not float]
-    held = jax.lax.optimization_barrier([leaves[i] for i in idx])
-    for i, x in zip(idx, held):
-        leaves[i] = x
-    return jax.tree.unflatten(td, leaves)
-
-
 VARIANTS = (("default", _default, 1), ("default, unroll 8", _default, 8),
-            ("divide pins", _unrolled.divide_by_one, 1), ("barrier", _barrier, 1))
+            ("no pins", lambda tree, like: tree, 1), ("divide pins", _unrolled.divide_by_one, 1))
 """(name, materialize, lax.scan unroll): the default first, so that a run cut short by its
 timeout still has it (rows are written as they come)."""
 

@@ -262,7 +262,7 @@ def rnea(links, a0, kin, qd, qdd, gravity=True, pin=None):
     Unpinned, XLA's CPU fusion re-derives them in each of the kernels that write the joints'
     cotangents (the default robjax-tune job's backward RK4 stage: 852 multiplies per sample
     against ~340 in its jaxpr, 720 pinned; tests/test_fast_paths.py).  Off the CPU the pins
-    are no-ops (:func:`materialize`)."""
+    are no-ops (:func:`materialize_on_cpu`)."""
     w, wd, acc = (0.0,) * 3, (0.0,) * 3, (a0 if gravity else (0.0,) * 3)
     wrench = []
     for lk, (R, p), v, a in zip(links, kin, qd, qdd):
@@ -270,7 +270,7 @@ def rnea(links, a0, kin, qd, qdd, gravity=True, pin=None):
         acc = s.matvec(RT, s.vadd(acc, s.cross(wd, p), s.cross(w, s.cross(w, p))))
         w, wd = s.matvec(RT, w), s.matvec(RT, wd)
         if pin is not None:
-            w, wd, acc = materialize((w, wd, acc), pin)
+            w, wd, acc = materialize_on_cpu((w, wd, acc), pin)
         wxz = (s.mul(w[1], v), s.neg(s.mul(w[0], v)), 0.0)  # omega x z qd
         if lk["rev"]:
             wd = (s.add(wd[0], wxz[0]), s.add(wd[1], wxz[1]), s.add(wd[2], a))
@@ -292,7 +292,7 @@ def rnea(links, a0, kin, qd, qdd, gravity=True, pin=None):
         else:
             F, N = f, nn
         if pin is not None:
-            F, N = materialize((F, N), pin)
+            F, N = materialize_on_cpu((F, N), pin)
         t = N[2] if links[i]["rev"] else F[2]
         tau[i] = s.add(t, s.mul(links[i]["arm"], qdd[i]))
     return tau
@@ -392,16 +392,37 @@ def bias_rigid(chain, q, qd):
 
 
 def materialize(tree, like):
-    """On CPU, make XLA keep the traced scalars of ``tree`` in memory instead of re-deriving
-    them inside every consumer.  XLA's CPU fusion duplicates cheap elementwise producers into
+    """Make XLA keep the traced scalars of ``tree`` in memory instead of re-deriving them
+    inside every consumer.  On CPU, XLA's fusion duplicates cheap elementwise producers into
     each consumer (IEEE rules forbid it from pruning x * 0, and an optimisation barrier is
     dropped before fusion), so the LDL^T solve, whose every entry depends on all of M and n,
     would recompute the CRBA and RNEA ~3 times over; it never duplicates a division, so
-    dividing by a runtime one (1 + 0 * like) pins each value (one vectorised divide each).
-    Elsewhere (GPU) the tree is returned unchanged: there fusion is cost-modelled and extra
-    materialisation only adds kernels.  ``like`` gives the shape only (its tangent is
-    stopped: a value's tangent is d x / one, without a term in 0 * d like)."""
+    dividing by a runtime one (1 + 0 * like) pins each value (one vectorised divide each,
+    :func:`divide_by_one`).  Elsewhere (GPU) an optimisation barrier (:func:`barrier`), which
+    XLA:GPU keeps through fusion, splits the step's kernels at the same points: Puma 560 PD
+    rollout, us per step unpinned -> barrier (H100 / H200): float64 at batch 1024 256 -> 34 /
+    260 -> 33 (its one large kernel re-derived everything per thread, and 1024 threads leave
+    most of the GPU idle), float32 at 1024 29 -> 20 / 29 -> 20, but float64 at 16384 24 -> 29
+    on both (experiments/results/gpu_pins_s24.md).  ``like`` gives the shape only (its
+    tangent is stopped: a value's tangent is d x / one, without a term in 0 * d like)."""
+    return divide_by_one(tree, like) if jax.default_backend() == "cpu" else barrier(tree)
+
+
+def materialize_on_cpu(tree, like):
+    """:func:`materialize` on CPU, ``tree`` unchanged elsewhere: the forward-dynamics
+    tangent's RNEA pins (:data:`PIN_RNEA_DOF`), not measured with barriers on a GPU."""
     return divide_by_one(tree, like) if jax.default_backend() == "cpu" else tree
+
+
+def barrier(tree):
+    """``tree`` through ``jax.lax.optimization_barrier`` (its traced leaves; Python floats,
+    the chain's structural constants, pass as they are): XLA computes them before anything
+    that reads them and does not fuse across."""
+    leaves, td = jax.tree.flatten(tree)
+    at = [i for i, x in enumerate(leaves) if type(x) is not float]
+    for i, x in zip(at, jax.lax.optimization_barrier([leaves[i] for i in at])):
+        leaves[i] = x
+    return jax.tree.unflatten(td, leaves)
 
 
 def divide_by_one(tree, like):
