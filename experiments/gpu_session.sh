@@ -19,7 +19,7 @@
 #   bash experiments/gpu_session.sh OUT_DIR batchprobe the float64 Puma 560 at batch 1024 against 16384,
 #                                                      with GPU value pins and barriers (~150 s)
 #   bash experiments/gpu_session.sh OUT_DIR compact    the gradients, the hand loop, MJX, the
-#                                                      whole-horizon kernel (~250 s)
+#                                                      whole-horizon kernel (~290 s)
 #   bash experiments/gpu_session.sh OUT_DIR pinab      the GPU pins A/B (experiments/gpu_pin_ab.py:
 #                                                      Puma 560 rollouts, its gradient, the default
 #                                                      job's loss + gradient; ~400 s)
@@ -51,8 +51,9 @@ elif [ "$MODE" = batchprobe ]; then
   timeout 150 python3 experiments/gpu_batch_probe.py "$OUT" | tee "$OUT/gpu_batch_probe.txt"
 elif [ "$MODE" = compact ]; then
   # the gradients section took 114 s on an H100 (2026-12-23: at 90 s it was killed before
-  # writing); CUDA-graph while loops measured no gain then (results/gradients_cmdbuf_gpu_h100_s22.txt)
-  timeout 140 python3 -m robjax.bench --sections gradients --budget-s 110 --out "$OUT" --tag gpu6_gradients
+  # writing); with the reverse split (session 24) a budget of 110 s left out the PID job row;
+  # CUDA-graph while loops measured no gain (results/gradients_cmdbuf_gpu_h100_s22.txt)
+  timeout 175 python3 -m robjax.bench --sections gradients --budget-s 145 --out "$OUT" --tag gpu6_gradients
   timeout 100 python3 -m robjax.bench --sections hand,mjx,fused --budget-s 80 --out "$OUT" --tag gpu6
 elif [ "$MODE" = refresh ]; then
   timeout 100 python3 -m robjax.bench --sections gradients --budget-s 85 --out "$OUT" --tag gpu5_gradients
