@@ -61,9 +61,10 @@ def rk4(f, t, x, h):
     so ``f`` (a whole forward-dynamics pass) is traced and differentiated once, not four
     times.  Off the CPU the loop is unrolled when lowered (``lax.scan(unroll=4)``), where
     fused kernels matter more than compile time.  On the CPU it stays a loop: unrolled, the
-    default robjax-tune RX-60 problem (B = 16, 2 cores) runs 108 -> 41 kernels per time
-    step, its rollouts and gradients about 20 % faster, but every RK4 program compiles
-    about 50 % longer (its loss gradient 11 -> 17 s), and a user waits for compilation first."""
+    default robjax-tune RX-60 problem (B = 16, 2 cores) once ran 108 -> 41 kernels per time
+    step and ~20 % faster, but since the value pins and the small-loop threshold it is slower
+    (session 24, computed torque, alternating fresh processes: loss 1.7-1.8 -> 2.6-2.9 ms,
+    loss + gradient 6.3-6.4 -> 12-15 ms), and every RK4 program compiles ~50 % longer."""
     dtype = jax.numpy.result_type(*jax.tree.leaves(x))
     nodes = jax.numpy.asarray(_RK4_NODES, dtype)
     weights = jax.numpy.asarray(_RK4_WEIGHTS, dtype)
