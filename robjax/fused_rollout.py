@@ -60,9 +60,11 @@ def _constants(plant, kp, kd, q_ref):
     return out
 
 
-def _step_fn(plant, kp, kd, q_ref, dt):
+def _step_fn(plant, kp, kd, q_ref, dt, pin_trig=True):
     """(q list, qd list) -> (q list, qd list, |q_r - q|^2): one period on scalars (arrays of
-    any one shape: a kernel block or the whole batch)."""
+    any one shape: a kernel block or the whole batch); ``pin_trig``: the joint trig's pins
+    (:func:`robjax.plants._unrolled.joint_trig`; off for a Pallas kernel: on a GPU they are
+    optimisation barriers, which a kernel cannot lower)."""
     kp, kd, qr = _constants(plant, kp, kd, q_ref)
     links, a0 = _unrolled.link_data(plant)
     n = plant.dof
@@ -70,7 +72,7 @@ def _step_fn(plant, kp, kd, q_ref, dt):
     def step(q, qd):
         err = [s.sub(qr[i], q[i]) for i in range(n)]
         tau = [s.sub(s.mul(kp[i], err[i]), s.mul(kd[i], qd[i])) for i in range(n)]
-        kin = _unrolled.kinematics(links, q)
+        kin = _unrolled.kinematics(links, q, pin=pin_trig)
         M = _unrolled.crba(links, kin)
         nb = _unrolled.rnea(links, a0, kin, qd, [0.0] * n)
         f = _unrolled.friction(plant, qd)  # the chain's friction, zero terms pruned
@@ -154,8 +156,8 @@ def pd_setpoint_rollout(plant, kp, kd, q_ref, q0, qd0=None, *, dt: float, steps:
     qd0 = jnp.zeros_like(q0) if qd0 is None else jnp.asarray(qd0, q0.dtype)
     if qd0.shape != q0.shape:
         raise ValueError(f"qd0 must have the shape of q0 {q0.shape}, got {qd0.shape}")
-    step = _step_fn(plant, kp, kd, q_ref, float(dt))
     use_pallas = kernel == "pallas" or (kernel == "auto" and jax.default_backend() == "gpu")
+    step = _step_fn(plant, kp, kd, q_ref, float(dt), pin_trig=not use_pallas)
     return _rollout(step, float(dt), steps, block, interpret, use_pallas, q0, qd0)
 
 

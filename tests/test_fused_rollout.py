@@ -87,6 +87,22 @@ def test_lowers_for_gpu_with_triton():
     assert "__gpu$xla.gpu.triton" in exp.mlir_module()
 
 
+def test_puma_kernel_lowers_for_gpu_without_the_barriers(monkeypatch):
+    """On a GPU the joint trig's pins are optimisation barriers (_unrolled.materialize), which
+    Pallas's Triton lowering does not implement: the kernel's step leaves them out
+    (``_step_fn(pin_trig=False)``), and the Puma 560's kernel exports for CUDA with the
+    backend reporting a GPU; the plain loop keeps them."""
+    pytest.importorskip("jax.experimental.pallas.triton")
+    plant, kp, kd, qr, q0, _ = _case("puma560")
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    f = jax.jit(lambda q: fr.pd_setpoint_rollout(plant, kp, kd, qr, q, dt=DT, steps=10, kernel="pallas"))
+    exp = jax.export.export(f, platforms=["cuda"], disabled_checks=[
+        jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(jnp.zeros((256, plant.dof), jnp.float32))
+    assert "__gpu$xla.gpu.triton" in exp.mlir_module()
+    loop = jax.make_jaxpr(lambda q: fr.pd_setpoint_rollout(plant, kp, kd, qr, q, dt=DT, steps=10, kernel="loop"))(q0)
+    assert "optimization_barrier" in str(loop)
+
+
 def test_bad_input_names_the_argument():
     plant, kp, kd, qr, q0, _ = _case("planar2")
     kw = dict(dt=DT, steps=T)

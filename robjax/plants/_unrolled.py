@@ -213,13 +213,14 @@ def _given_trig_jvp(primals, tangents):
     return (c, sn), (-sn * dth, c * dth)
 
 
-def joint_trig(links, q):
+def joint_trig(links, q, pin=True):
     """[(cos, sin)] of each revolute joint's angle q_i + offset_i (None for a prismatic
-    joint); from :data:`PIN_TRIG_MIN_DOF` joints on each pair is :func:`materialize`-d: XLA's
-    CPU fusion otherwise recomputes them in every fusion that reads them (Puma 560 PD step:
-    67 sines and 63 cosines for 6 joints); a 2-link's few duplicates cost less than the
-    divisions."""
-    pin = len(links) >= PIN_TRIG_MIN_DOF
+    joint); with ``pin``, from :data:`PIN_TRIG_MIN_DOF` joints on each pair is
+    :func:`materialize`-d: XLA's CPU fusion otherwise recomputes them in every fusion that
+    reads them (Puma 560 PD step: 67 sines and 63 cosines for 6 joints); a 2-link's few
+    duplicates cost less than the divisions.  ``pin=False`` inside a Pallas kernel, which has
+    no optimisation barrier (:mod:`robjax.fused_rollout`)."""
+    pin = pin and len(links) >= PIN_TRIG_MIN_DOF
     out = []
     for lk, qi in zip(links, q):
         if not lk["rev"]:
@@ -231,12 +232,13 @@ def joint_trig(links, q):
     return out
 
 
-def kinematics(links, q, snap=1e-15, trig=None):
+def kinematics(links, q, snap=1e-15, trig=None, pin=True):
     """(R_i, p_i) of every joint frame in its parent, for joint values q (list of scalars).
     ``trig``: the :func:`joint_trig` of q computed before (a reverse pass then reads the
-    primal's instead of recomputing them; their tangent is still -sin dq, cos dq)."""
+    primal's instead of recomputing them; their tangent is still -sin dq, cos dq); else
+    :func:`joint_trig`'s, with ``pin``."""
     given = trig is not None
-    trig = trig if given else joint_trig(links, q)
+    trig = trig if given else joint_trig(links, q, pin)
     out = []
     for lk, qi, cs in zip(links, q, trig):
         if lk["rev"]:
