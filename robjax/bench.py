@@ -567,13 +567,12 @@ def reverse_sweeps(prob, axes, n, args):
     differentiates), jitted: ``forward(xs, plants)``, ``sweep(xs, plants) -> (values, vjp)``
     under ``jax.vjp`` (the rollout storing its residuals), ``back(vjp, ct)`` applying it."""
     import jax
-    import jax.numpy as jnp
 
-    from tuning.objective import per_sample_values
+    from tuning.objective import per_sample_copies, per_sample_values
 
     x, plants = args[0], args[1]
     per = lambda xs, p: per_sample_values(prob, p, axes)(xs)  # noqa: E731
-    xs = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), x)
+    xs = per_sample_copies(x, n)
     sweep = jax.jit(lambda xs, p: jax.vjp(lambda a: per(a, p), xs))
     return jax.jit(per), sweep, jax.jit(lambda f, ct: f(ct)), (xs, plants)
 

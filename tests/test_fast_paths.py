@@ -316,14 +316,19 @@ def test_zero_friction_pruned_under_jit():
         np.testing.assert_allclose(fd(q, qd, tau), want, rtol=1e-12, atol=1e-12)
 
 
-def _batch_on_cpu(name="puma560"):
-    """(plant, q, qd, tau) batch of 4 for the op counts below (CPU only: the counts hold
-    where _unrolled.materialize pins values)."""
-    if jax.default_backend() != "cpu":
-        pytest.skip("the pinning is XLA:CPU's")
+def _batch(name):
+    """(plant, q, qd, tau): a batch of 4 states and torques for the pin tests below."""
     arm = PLANTS[name]
     q = jnp.linspace(-1.0, 1.0, 4 * arm.dof).reshape(4, arm.dof)
     return arm, q, jnp.cos(q), jnp.sin(2 * q)
+
+
+def _batch_on_cpu(name="puma560"):
+    """:func:`_batch` for the op counts below (CPU only: the counts hold where
+    _unrolled.materialize pins values by division)."""
+    if jax.default_backend() != "cpu":
+        pytest.skip("the pinning is XLA:CPU's")
+    return _batch(name)
 
 
 def test_joint_trig_computed_once_per_joint_on_cpu():
@@ -434,10 +439,8 @@ def test_pins_off_the_cpu_are_optimization_barriers_and_keep_values_and_gradient
     barriers equal the reference path's (checked here on CPU by selecting the GPU branch)."""
     from robjax.plants import _unrolled
 
-    arm = PLANTS["planar3"]
+    arm, q, qd, tau = _batch("planar3")
     assert arm.dof >= max(_unrolled.PIN_TRIG_MIN_DOF, _unrolled.PIN_MODEL_MIN_DOF)
-    q = jnp.linspace(-1.0, 1.0, 4 * arm.dof).reshape(4, arm.dof)
-    qd, tau = jnp.cos(q), jnp.sin(2 * q)
 
     def loss(q, qd, tau):
         return jnp.sum(jax.vmap(lambda q, qd, tau: dyn.forward_dynamics(arm, q, qd, tau))(q, qd, tau) ** 2)

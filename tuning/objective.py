@@ -149,6 +149,12 @@ def aggregate(problem, vals, lam, mu):
     return soft + al, dict(objective=soft, goals=goals, constraints=cons)
 
 
+def per_sample_copies(x, n):
+    """x with a leading axis of ``n`` copies (broadcast): one set of free parameters per
+    sample, so that a VJP or JVP through :func:`per_sample_values` is per sample."""
+    return jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), x)
+
+
 def per_sample_values(problem, plants, axes):
     """``per(xs) -> (J (n, K), peak (n,))``: every sample's goals for its own copy of the free
     parameters (``xs``: x with a leading sample axis), what :func:`make_loss_and_grad`
@@ -174,7 +180,7 @@ def make_loss_and_grad(problem, axes, n, n_real=None, mode="reverse"):
 
     def f(x, plants, lam, mu):
         per = per_sample_values(problem, plants, axes)
-        xs = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), x)
+        xs = per_sample_copies(x, n)
         if mode == "reverse":
             (vals, peak), vjp = jax.vjp(per, xs)
         else:  # tangents e_j broadcast over the samples: jac[j] = d(vals)/d x_j per sample
@@ -182,7 +188,7 @@ def make_loss_and_grad(problem, axes, n, n_real=None, mode="reverse"):
             basis = jnp.eye(flat.size, dtype=flat.dtype)
 
             def along(e):
-                t = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), unravel(e))
+                t = per_sample_copies(unravel(e), n)
                 return jax.jvp(per, (xs,), (t,))
 
             (vals, peak), (jac, _) = jax.vmap(along, out_axes=(None, 0))(basis)

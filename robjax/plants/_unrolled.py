@@ -405,8 +405,9 @@ def materialize(tree, like):
     rollout, us per step unpinned -> barrier (H100 / H200): float64 at batch 1024 256 -> 34 /
     260 -> 33 (unpinned, XLA:GPU fused that step unlike batch 16384's, nearly all its time in
     one large state-update fusion), float32 at 1024 29 -> 20 / 29 -> 20, but float64 at
-    16384 24 -> 29 on both (experiments/results/gpu_pins_s24.md).  ``like`` gives the shape only (its
-    tangent is stopped: a value's tangent is d x / one, without a term in 0 * d like)."""
+    16384 24 -> 29 on both (experiments/results/gpu_pins_s24.md).  ``like`` gives the shape
+    only (its tangent is stopped: a value's tangent is d x / one, without a term in 0 * d
+    like)."""
     return divide_by_one(tree, like) if jax.default_backend() == "cpu" else barrier(tree)
 
 
