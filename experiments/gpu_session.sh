@@ -23,12 +23,15 @@
 #   bash experiments/gpu_session.sh OUT_DIR pinab      the GPU pins A/B (experiments/gpu_pin_ab.py:
 #                                                      Puma 560 rollouts, its gradient, the default
 #                                                      job's loss + gradient; ~400 s)
+#   bash experiments/gpu_session.sh OUT_DIR verify     the GPU-only code paths under test: the pins'
+#                                                      smoke row, then pytest of the fast paths, the
+#                                                      whole-horizon kernel, forward-mode tuning (~250 s)
 #   bash experiments/gpu_session.sh OUT_DIR install    the wheels and the checks only
 set -u
 OUT=${1:?usage: gpu_session.sh OUT_DIR [followup]}
 MODE=${2:-all}
 case "$MODE" in  # an unknown mode must not fall through to the ~420 s "all"
-  all|followup|fused|gradients|gradients_short|refresh|minimal|batchprobe|compact|pinab|install) ;;
+  all|followup|fused|gradients|gradients_short|refresh|minimal|batchprobe|compact|pinab|verify|install) ;;
   *) echo "gpu_session.sh: unknown mode '$MODE'" >&2; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
@@ -40,6 +43,11 @@ python3 -c "import robjax, jax; jax.numpy.ones(1).block_until_ready(); print('ro
   | grep -q "XLA_FLAGS ok" || { export ROBJAX_KEEP_XLA_FLAGS=1; echo "XLA flag refused: ROBJAX_KEEP_XLA_FLAGS=1" | tee -a "$OUT/gpu.txt"; }
 if [ "$MODE" = install ]; then
   :
+elif [ "$MODE" = verify ]; then
+  timeout 60 python3 experiments/gpu_smoke_pins.py 2>&1 | grep -v -i warn | tee "$OUT/gpu_smoke_pins.txt"
+  timeout 200 python3 -m pytest -q -rfE -p no:cacheprovider --durations=8 tests/test_fast_paths.py \
+    tests/test_fused_rollout.py "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode" 2>&1 \
+    | tail -25 | tee "$OUT/pytest_gpu.txt"
 elif [ "$MODE" = pinab ]; then
   timeout 400 python3 experiments/gpu_pin_ab.py "$OUT" 2>&1 | grep -v -i warn | tee "$OUT/gpu_pin_ab.txt"
 elif [ "$MODE" = minimal ]; then

@@ -17,6 +17,13 @@ as one kernel).  Measured on 2 cores (robjax.bench cases, one process per settin
 2-link PD batch 16 0.16 -> 0.095 ms for 200 steps; its loss + reverse-mode gradient at batch 64
 1.81 -> 1.04 ms; the default ``robjax-tune`` job's loss + gradient (RX-60, batch 16, 300 RK4
 steps) 38-54 -> 12-15 ms; the Puma 560 PD rollout + gradient compile 5.9 -> 4.7 s.
+The threshold is one number for every loop, and a reverse pass's backward loop reads more
+bytes per iteration than its forward: at 64 samples that job's backward loop no longer fits
+(float32: 76k launches against 119 at 16 samples, loss + gradient 29-32 ms, 6.7-7.2x its loss;
+float64, as robjax-tune runs it: 88k launches, 5.2x).  At 1 MiB it fits again (float32 18-20
+ms), but the float32 PD rollouts of the 2-link at batch 4096 go 5.7-6.4 -> 8.7-9.6 ms and of
+the Puma 560 at batch 256 22-25 -> 46-50 ms (fresh processes alternated, 2026-12-24), so it
+stays at 256 KiB.
 
 XLA:CPU's multi-output fusion (backend option ``xla_cpu_use_multi_output_fusion``, off by
 default) is left off: it fuses each RK4 stage's forward dynamics into one kernel rooted at the

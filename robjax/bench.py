@@ -74,7 +74,7 @@ def config(quick: bool, platform_name: str) -> dict:
                          ("puma560", "PD", "float32", 4096 if not gpu else 16384)],
         mjx_robots=["planar2", "puma560"], mjx_batches=[1024, 16384] if gpu else [16, 256],
         numpy_samples=3, numpy_steps=200, mujoco_samples=8, rollout_batch=64,
-        grad_batch=256 if gpu else 64, grad_steps=200,
+        grad_batch=256 if gpu else 64, grad_steps=200, tuning_wide_samples=64,
         memory_horizons=[100, 400, 1600], checkpoint_every=50, compile_steps=200, compile_plain=True,
         hand_batches=[16, 1024, 16384, 1 << 20] if gpu else [16, 4096], hand_steps=200,
         # the issue's GPU targets: 2-link fp32 at batch 1024 and 2^20, horizon 1000
@@ -525,20 +525,21 @@ def tuning_job_case(controller: str, overrides: dict | None = None):
     return cfg, prob, axes, n, n_real, args
 
 
-def measure_tuning_gradient(controller: str, repeats: int, split: bool = True) -> dict:
+def measure_tuning_gradient(controller: str, repeats: int, split: bool = True, samples: int | None = None) -> dict:
     """Reverse-mode cost at the tuning batch size: the default ``robjax-tune`` problem
     (``tuning/configs/default.toml``: RX-60, 16 training samples, 300 RK4 steps) - its loss
     and per-sample gradient (:func:`tuning.objective.make_loss_and_grad`, what
     :func:`tuning.tune` calls every iteration) against its loss alone
     (:func:`tuning.objective.make_loss`), one device, the three timed in alternation;
-    ``split``: with :func:`measure_reverse_split` (``reverse_split``)."""
+    ``split``: with :func:`measure_reverse_split` (``reverse_split``); ``samples``: that many
+    training samples instead of the job's (a user's wider Monte Carlo batch)."""
     import jax
 
     from tuning import params as _params
     from tuning.objective import make_loss, make_loss_and_grad
     from tuning.solver import gradient_mode
 
-    cfg, prob, axes, n, n_real, args = tuning_job_case(controller)
+    cfg, prob, axes, n, n_real, args = tuning_job_case(controller, None if samples is None else {"samples": samples})
     split = measure_reverse_split(prob, axes, n, args, repeats) if split else None
     compiled, compile_s = [], []
     for fn in (make_loss(prob, axes, n_real), make_loss_and_grad(prob, axes, n, n_real),
@@ -551,7 +552,8 @@ def measure_tuning_gradient(controller: str, repeats: int, split: bool = True) -
     (fwd, fwd_first, fwd_n), (rev, rev_first, rev_n), (fm, fm_first, fm_n) = (
         (best, cs + first, launch_count(c.as_text())["launches"]) for (best, first), cs, c in zip(timed, compile_s, compiled))
     p = _params.count(prob.free, prob.gains)
-    return dict(robot=f"{cfg['plant']} {controller} (robjax-tune default)", batch=n, steps=prob.steps,
+    job = "robjax-tune default" if samples is None else f"robjax-tune default, {samples} samples"
+    return dict(robot=f"{cfg['plant']} {controller} ({job})", batch=n, steps=prob.steps,
                 n_params=p, forward_s=fwd, reverse_s=rev, forward_mode_s=fm,
                 reverse_over_forward=rev / fwd, forward_mode_over_forward=fm / fwd,
                 tuner_mode=gradient_mode("auto", p), forward_first_call_s=fwd_first,
@@ -1164,8 +1166,12 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
             if g:
                 res["gradients"].append(g)
                 log(f"gradients {robot}: rev/fwd {g['reverse_over_forward']:.2f}, fwd-mode/fwd {g['forward_mode_over_forward']:.2f}")
-        for controller in () if quick else ("computed_torque", "pid"):
-            g = attempt(f"tuning gradient {controller}", lambda: measure_tuning_gradient(controller, cfg["repeats"]))
+        # the job as shipped, then a wider Monte Carlo batch of the same problem (on 2 CPU cores
+        # its backward loops no longer fit robjax._xla_flags.SMALL_LOOP_BYTES: see that module)
+        jobs = [] if quick else [(c, s) for s in (None, cfg["tuning_wide_samples"]) for c in ("computed_torque", "pid")]
+        for controller, samples in jobs:
+            key = f"tuning gradient {controller}" + ("" if samples is None else f" {samples} samples")
+            g = attempt(key, lambda: measure_tuning_gradient(controller, cfg["repeats"], split=samples is None, samples=samples))
             if g:
                 res["gradients"].append(g)
                 log(f"tuning gradient {g['robot']}: rev/fwd {g['reverse_over_forward']:.2f}, "
