@@ -8,7 +8,9 @@ alternation), the Puma 560 PD rollout's gradient at batch 256, and the default r
 job's loss + gradient (:func:`robjax.bench.measure_tuning_gradient`, RX-60 joints 1-3, whose
 RNEA tangent is pinned on CPU).
 
-Usage: python experiments/gpu_pin_ab.py OUT_DIR   (writes OUT_DIR/gpu_pin_ab.json after each row)
+Usage: python experiments/gpu_pin_ab.py OUT_DIR [ROBOT [rollouts]]   (writes
+OUT_DIR/gpu_pin_ab[_ROBOT].json after each row; ROBOT: the rollouts' robot, default puma560;
+``rollouts``: those rows only)
 """
 import json
 import os
@@ -33,28 +35,31 @@ def use(name):
     _unrolled.materialize, _unrolled.materialize_on_cpu = VARIANTS[name]
 
 
-def main(out):
+def main(out, robot="puma560", rows="all"):
     jax.config.update("jax_enable_x64", True)
     os.makedirs(out, exist_ok=True)
-    res = dict(device=str(jax.devices()[0]), rollouts=[], gradients=[], tuning=[])
+    res = dict(device=str(jax.devices()[0]), robot=robot, rollouts=[], gradients=[], tuning=[])
+    name = "gpu_pin_ab.json" if robot == "puma560" else f"gpu_pin_ab_{robot}.json"
 
     def save():
-        bench._atomic_write(os.path.join(out, "gpu_pin_ab.json"), json.dumps(res, indent=1))
+        bench._atomic_write(os.path.join(out, name), json.dumps(res, indent=1))
 
     pair = ("barrier", "none")
     for dtype, B in (("float64", 1024), ("float32", 1024), ("float64", 16384), ("float32", 16384)):
         cases = []
         for name in pair:
             use(name)
-            f, q0 = bench.profile_case("puma560", B, 200, dtype=dtype)
+            f, q0 = bench.profile_case(robot, B, 200, dtype=dtype)
             c = f.lower(q0).compile()
             cases.append((c, (q0,), len(bench.loop_body_kernels(c.as_text()))))
         timed = bench._timeit_alternating([(c, a) for c, a, _ in cases], repeats=3)
         for name, (best, _), (_, _, k) in zip(pair, timed, cases):
             res["rollouts"].append(dict(variant=name, dtype=dtype, batch=B, kernels_per_step=k,
                                         us_per_step=1e6 * best / 200))
-            print(f"rollout {name:22s} puma560 {dtype} B={B:6d}: {k} kernels/step, {1e6 * best / 200:7.1f} us/step", flush=True)
+            print(f"rollout {name:22s} {robot} {dtype} B={B:6d}: {k} kernels/step, {1e6 * best / 200:7.1f} us/step", flush=True)
         save()
+    if rows == "rollouts":
+        return
     for name in pair:
         use(name)
         g = bench.measure_gradients("puma560", 256, 200, 3)
@@ -74,4 +79,4 @@ def main(out):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    main(*sys.argv[1:4])

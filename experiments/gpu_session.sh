@@ -25,13 +25,18 @@
 #                                                      job's loss + gradient; ~400 s)
 #   bash experiments/gpu_session.sh OUT_DIR verify     the GPU-only code paths under test: the pins'
 #                                                      smoke row, then pytest of the fast paths, the
-#                                                      whole-horizon kernel, forward-mode tuning (~250 s)
+#                                                      whole-horizon kernel, forward-mode tuning (~250 s;
+#                                                      the pytest part is cut at 200 s, 13 of 47 tests)
+#   bash experiments/gpu_session.sh OUT_DIR pindof     the pins A/B on the 3-joint RX-60's rollouts (does a
+#                                                      chain of 3 joints need the barriers on a GPU?),
+#                                                      then pytest -v of the GPU branches session 26's
+#                                                      verify run did not reach (~250 s)
 #   bash experiments/gpu_session.sh OUT_DIR install    the wheels and the checks only
 set -u
 OUT=${1:?usage: gpu_session.sh OUT_DIR [followup]}
 MODE=${2:-all}
 case "$MODE" in  # an unknown mode must not fall through to the ~420 s "all"
-  all|followup|fused|gradients|gradients_short|refresh|minimal|batchprobe|compact|pinab|verify|install) ;;
+  all|followup|fused|gradients|gradients_short|refresh|minimal|batchprobe|compact|pinab|pindof|verify|install) ;;
   *) echo "gpu_session.sh: unknown mode '$MODE'" >&2; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
@@ -45,9 +50,19 @@ if [ "$MODE" = install ]; then
   :
 elif [ "$MODE" = verify ]; then
   timeout 60 python3 experiments/gpu_smoke_pins.py 2>&1 | grep -v -i warn | tee "$OUT/gpu_smoke_pins.txt"
-  timeout 200 python3 -m pytest -q -rfE -p no:cacheprovider --durations=8 tests/test_fast_paths.py \
+  # -v: a run cut by its timeout still names the tests that passed (session 26: 13 of 47 in 200 s
+  # on an H200, the GPU compiles each test's functions cold)
+  timeout 200 python3 -m pytest -v -p no:cacheprovider tests/test_fast_paths.py \
     tests/test_fused_rollout.py "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode" 2>&1 \
-    | tail -25 | tee "$OUT/pytest_gpu.txt"
+    | grep -E "PASS|FAIL|ERROR|passed|failed" | tee "$OUT/pytest_gpu.txt"
+elif [ "$MODE" = pindof ]; then
+  timeout 100 python3 experiments/gpu_pin_ab.py "$OUT" rx60 rollouts 2>&1 | grep -v -i warn | tee "$OUT/gpu_pin_ab_rx60.txt"
+  # -v: a run cut by its timeout still names the tests that passed
+  timeout 140 python3 -m pytest -v -p no:cacheprovider tests/test_fused_rollout.py::test_kernel_and_loop_equal_simulate \
+    tests/test_fused_rollout.py::test_gradient_jit_and_vmap "tests/test_fast_paths.py::test_gradients_match_reference[rx60]" \
+    tests/test_fast_paths.py::test_forward_dynamics_second_derivatives_match_reference \
+    tests/test_fast_paths.py::test_vmap_over_plants_and_float32 "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode" \
+    2>&1 | grep -E "PASS|FAIL|ERROR|passed|failed" | tee "$OUT/pytest_gpu.txt"
 elif [ "$MODE" = pinab ]; then
   timeout 400 python3 experiments/gpu_pin_ab.py "$OUT" 2>&1 | grep -v -i warn | tee "$OUT/gpu_pin_ab.txt"
 elif [ "$MODE" = minimal ]; then
