@@ -23,7 +23,11 @@ bytes per iteration than its forward: at 64 samples that job's backward loop no 
 float64, as robjax-tune runs it: 88k launches, 5.2x).  At 1 MiB it fits again (float32 18-20
 ms), but the float32 PD rollouts of the 2-link at batch 4096 go 5.7-6.4 -> 8.7-9.6 ms and of
 the Puma 560 at batch 256 22-25 -> 46-50 ms (fresh processes alternated, 2026-12-24), so it
-stays at 256 KiB.
+stays at 256 KiB.  ``robjax-tune``, whose process runs one tuning problem, raises it for its
+training batch before JAX starts (:func:`tuning_loop_bytes`, :func:`set_small_loop_bytes`;
+``tuning.cli``): there every loop of the loss + gradient is one kernel up to the batch it is
+sized for (the default job at 64 samples, 2 cores, one run each: 55.7 -> 42.7 s wall, the
+tuned gains equal to 1e-10).
 
 XLA:CPU's multi-output fusion (backend option ``xla_cpu_use_multi_output_fusion``, off by
 default) is left off: it fuses each RK4 stage's forward dynamics into one kernel rooted at the
@@ -51,8 +55,17 @@ CPU_FLAGS = ("--xla_cpu_copy_insertion_use_region_analysis=true",)
 SMALL_LOOP_BYTES = 1 << 18
 """Bytes per iteration below which XLA:CPU compiles a ``while`` loop into one kernel."""
 
-BACKEND_OPTIONS = (f"xla_cpu_small_while_loop_byte_threshold={SMALL_LOOP_BYTES}",)
+_THRESHOLD = "xla_cpu_small_while_loop_byte_threshold"
+
+BACKEND_OPTIONS = (f"{_THRESHOLD}={SMALL_LOOP_BYTES}",)
 """What :func:`add_cpu_flags` adds to ``--xla_backend_extra_options`` (comma-separated)."""
+
+TUNING_LOOP_BYTES_PER_SAMPLE_DOF2 = 2048
+"""Bytes per training sample and squared joint count that a tuning job's small-loop threshold
+allows (:func:`tuning_loop_bytes`)."""
+
+MAX_TUNING_LOOP_BYTES = 1 << 23
+"""The largest threshold :func:`tuning_loop_bytes` gives (8 MiB)."""
 
 _EXTRA = "--xla_backend_extra_options"
 
@@ -112,3 +125,34 @@ def add_cpu_flags(environ=os.environ, known=_jaxlib_knows) -> list[str]:
     if flags or options:
         environ["XLA_FLAGS"] = " ".join(tokens)
     return flags + options
+
+
+def tuning_loop_bytes(samples_per_device: int, dof: int) -> int:
+    """The small-loop threshold for a process that mostly runs one tuning problem's loss and
+    gradient: samples x dof^2 x :data:`TUNING_LOOP_BYTES_PER_SAMPLE_DOF2` bytes, at least
+    :data:`SMALL_LOOP_BYTES`, at most :data:`MAX_TUNING_LOOP_BYTES`.  A reverse pass's
+    backward loop grows with both (the default job's, RX-60 joints 1-3: under 256 KiB at 16
+    samples, over it from ~20; the Puma 560's over it at 16), and at a tuning batch its kernels
+    are too small for the thread pool to pay back a dispatch each."""
+    return int(min(MAX_TUNING_LOOP_BYTES, max(SMALL_LOOP_BYTES, samples_per_device * dof * dof * TUNING_LOOP_BYTES_PER_SAMPLE_DOF2)))
+
+
+def set_small_loop_bytes(nbytes: int, environ=os.environ) -> bool:
+    """Replace the small-loop threshold :func:`add_cpu_flags` put in ``environ["XLA_FLAGS"]``
+    by ``nbytes``, before a backend starts.  False (nothing changed) once one has, under
+    ``ROBJAX_KEEP_XLA_FLAGS=1``, or where the threshold there is not robjax's (a user's own
+    setting wins)."""
+    if environ.get("ROBJAX_KEEP_XLA_FLAGS") == "1" or _backend_started():
+        return False
+    ours = f"{_THRESHOLD}={SMALL_LOOP_BYTES}"
+    tokens = environ.get("XLA_FLAGS", "").split()
+    for i, t in enumerate(tokens):
+        if t.startswith(_EXTRA + "="):
+            entries = t.split("=", 1)[1].split(",")
+            if ours not in entries:
+                return False
+            entries[entries.index(ours)] = f"{_THRESHOLD}={int(nbytes)}"
+            tokens[i] = f"{_EXTRA}={','.join(entries)}"
+            environ["XLA_FLAGS"] = " ".join(tokens)
+            return True
+    return False

@@ -104,3 +104,71 @@ def test_a_flag_this_jaxlib_does_not_name_is_never_added(monkeypatch):
     env = {}
     assert _xla_flags.add_cpu_flags(env) == [FLAG, OPTION] and env["XLA_FLAGS"] == f"{FLAG} {EXTRA}"
     assert _xla_flags.add_cpu_flags({}, known=lambda f: False) == []
+
+
+def test_tuning_threshold_grows_with_the_training_batch_and_the_joints():
+    """samples x dof^2 x 2 KiB, between the import-time threshold and the cap."""
+    t = _xla_flags.tuning_loop_bytes
+    assert t(1, 1) == _xla_flags.SMALL_LOOP_BYTES and t(16, 3) == 16 * 9 * 2048 > _xla_flags.SMALL_LOOP_BYTES
+    assert t(64, 3) == 4 * t(16, 3) and t(16, 6) == 4 * t(16, 3)
+    assert t(10 ** 6, 6) == _xla_flags.MAX_TUNING_LOOP_BYTES
+
+
+def test_set_small_loop_bytes_replaces_only_robjaxs_own_threshold(monkeypatch):
+    monkeypatch.setattr(_xla_flags, "_backend_started", lambda: False)
+    env = {"XLA_FLAGS": "--xla_backend_extra_options=xla_cpu_use_thunk_runtime=true"}
+    _xla_flags.add_cpu_flags(env)
+    assert _xla_flags.set_small_loop_bytes(1 << 20, env)
+    assert env["XLA_FLAGS"] == (f"--xla_backend_extra_options=xla_cpu_use_thunk_runtime=true,"
+                                f"xla_cpu_small_while_loop_byte_threshold={1 << 20} {FLAG}")
+    theirs = {"XLA_FLAGS": "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=0"}
+    assert not _xla_flags.set_small_loop_bytes(1 << 20, theirs) and theirs["XLA_FLAGS"].endswith("=0")
+    assert not _xla_flags.set_small_loop_bytes(1 << 20, {})  # nothing of robjax's to replace
+    keep = {"ROBJAX_KEEP_XLA_FLAGS": "1", "XLA_FLAGS": EXTRA}
+    assert not _xla_flags.set_small_loop_bytes(1 << 20, keep) and keep["XLA_FLAGS"] == EXTRA
+    monkeypatch.setattr(_xla_flags, "_backend_started", lambda: True)
+    late = {"XLA_FLAGS": EXTRA}
+    assert not _xla_flags.set_small_loop_bytes(1 << 20, late) and late["XLA_FLAGS"] == EXTRA
+
+
+def test_the_cli_knows_each_plants_joints_before_jax_starts():
+    from tuning import cli
+    from tuning.config import PLANTS, load_tune_config
+
+    assert set(cli.PLANT_DOF) == set(PLANTS)
+    for name in PLANTS:
+        assert cli.PLANT_DOF[name] == cli.make_plant(name).dof, name
+    cfg = load_tune_config(None, {"samples": 64, "devices": 2})
+    assert cli._tuning_loop_bytes(cfg) == _xla_flags.tuning_loop_bytes(32, cli.PLANT_DOF[cfg["plant"]])
+
+
+_TUNING_LOOPS = """
+import json, sys
+import jax
+from tuning import cli
+from tuning.config import load_tune_config
+cfg = load_tune_config(None, {"samples": 24, "trajectory": {"steps": 40}})
+if sys.argv[1] == "cli":
+    cli._setup_jax(cfg["devices"], loop_bytes=cli._tuning_loop_bytes(cfg))
+else:
+    jax.config.update("jax_enable_x64", True)
+from robjax import bench
+from tuning.objective import make_loss_and_grad
+_, prob, axes, n, n_real, args = bench.tuning_job_case("pid", {"samples": 24, "trajectory": {"steps": 40}})
+c = jax.jit(make_loss_and_grad(prob, axes, n, n_real)).lower(*args).compile()
+print(json.dumps([bool(l["hoisted"]) for l in bench.launch_count(c.as_text())["loops"]]))
+"""
+
+
+def test_the_cli_threshold_compiles_a_wider_training_batch_into_one_kernel_per_loop():
+    """The default job at 24 samples (fresh processes): with the import-time threshold its
+    reverse pass keeps a loop that XLA:CPU runs kernel by kernel; with the one robjax-tune sets
+    for its batch every loop is one kernel."""
+    hoisted = {}
+    for mode in ("import", "cli"):
+        env = dict(os.environ, JAX_PLATFORMS="cpu")
+        env.pop("ROBJAX_KEEP_XLA_FLAGS", None)
+        env.pop("XLA_FLAGS", None)
+        run = subprocess.run([sys.executable, "-c", _TUNING_LOOPS, mode], env=env, capture_output=True, text=True, check=True)
+        hoisted[mode] = json.loads(run.stdout.strip().splitlines()[-1])
+    assert not all(hoisted["import"]) and all(hoisted["cli"]) and hoisted["cli"], hoisted

@@ -78,9 +78,27 @@ def prepare_out(out: str, key: str = "out") -> str:
     return out
 
 
-def _setup_jax(devices):
-    """float64, and on CPU as many host devices as asked (before JAX starts); returns (jax,
-    the number of devices the samples are split over: ``"all"`` is every local device)."""
+PLANT_DOF = {"rx60": 3, "single_joint": 1, "planar2": 2, "planar3": 3, "puma560": 6}
+"""Joints of each config plant (:func:`make_plant`), known before JAX starts."""
+
+
+def _tuning_loop_bytes(cfg) -> int:
+    """The small-loop threshold for this job's training batch (:func:`robjax._xla_flags.tuning_loop_bytes`):
+    the samples per device (``devices="all"`` counted as one, as on a CPU) and the plant's joints."""
+    from robjax import _xla_flags
+
+    devices = 1 if cfg["devices"] == "all" else cfg["devices"]
+    return _xla_flags.tuning_loop_bytes(-(-cfg["samples"] // devices), PLANT_DOF[cfg["plant"]])
+
+
+def _setup_jax(devices, loop_bytes=None):
+    """float64, and on CPU as many host devices as asked and ``loop_bytes`` as XLA:CPU's
+    small-loop threshold (:func:`robjax._xla_flags.set_small_loop_bytes`; both before JAX
+    starts); returns (jax, the number of devices the samples are split over: ``"all"`` is every
+    local device)."""
+    if loop_bytes is not None:
+        from robjax import _xla_flags
+        _xla_flags.set_small_loop_bytes(loop_bytes)
     if devices != "all" and devices > 1 and "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
         import sys
         if "jax" not in sys.modules:  # on CPU, host devices can only be made before JAX starts
@@ -399,7 +417,9 @@ def _run_tune(cfg: dict) -> int:
                                   f"({a.get(diff[0])!r} there, {b.get(diff[0])!r} now)")
     elif found and not cfg["force"]:
         raise ConfigError(f"out: {found[0]!r} exists (use --force to overwrite or --resume to continue)")
-    jax, n_devices = _setup_jax(cfg["devices"])
+    # the training batch's reverse pass compiled into one kernel per loop on a CPU (its backward
+    # loop outgrows the import-time threshold beyond ~16 samples of the RX-60)
+    jax, n_devices = _setup_jax(cfg["devices"], loop_bytes=_tuning_loop_bytes(cfg))
     problems = {c: build_problem(cfg, c) for c in cfg["controller"]}  # all checked before any work
     prepare_out(out)
     if cfg["force"]:
