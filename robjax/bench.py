@@ -563,6 +563,34 @@ def measure_tuning_gradient(controller: str, repeats: int, split: bool = True, s
                 **({} if split is None else dict(reverse_split=split)))
 
 
+_SIZED_JOB = """
+import json
+from tuning import cli
+from tuning.config import load_tune_config
+cfg = load_tune_config(None, {{"samples": {samples}}})
+loop_bytes = cli._tuning_loop_bytes(cfg)
+cli._setup_jax(cfg["devices"], loop_bytes=loop_bytes)
+from robjax import bench
+g = bench.measure_tuning_gradient({controller!r}, {repeats}, split=False, samples={samples})
+g.update(robot=g["robot"][:-1] + ", robjax-tune's loop threshold)", loop_bytes=loop_bytes)
+print(json.dumps(bench._jsonable(g)))
+"""
+
+
+def measure_tuning_gradient_sized(controller: str, repeats: int, samples: int) -> dict:
+    """:func:`measure_tuning_gradient` at ``samples`` training samples in a fresh process whose
+    XLA:CPU small-loop threshold is the one ``robjax-tune`` sets for that batch
+    (:func:`robjax._xla_flags.tuning_loop_bytes`; XLA reads it when its CPU backend starts, so
+    it cannot change in this process)."""
+    import json
+    import subprocess
+    import sys
+
+    code = _SIZED_JOB.format(controller=controller, repeats=int(repeats), samples=int(samples))
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
 def reverse_sweeps(prob, axes, n, args):
     """(forward, forward sweep, backward sweep, their arguments) of a tuning problem's
     per-sample rollouts (``per``: what :func:`tuning.objective.make_loss_and_grad`
@@ -1176,6 +1204,13 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
                 res["gradients"].append(g)
                 log(f"tuning gradient {g['robot']}: rev/fwd {g['reverse_over_forward']:.2f}, "
                     f"fwd-mode/fwd {g['forward_mode_over_forward']:.2f} (tune: {g['tuner_mode']})")
+        # the wider batch as robjax-tune runs it: its process sizes the threshold to the batch
+        for controller in ("computed_torque", "pid") if jobs and res["env"]["platform"] == "cpu" else ():
+            key = f"tuning gradient {controller} {cfg['tuning_wide_samples']} samples, sized loop threshold"
+            g = attempt(key, lambda: measure_tuning_gradient_sized(controller, cfg["repeats"], cfg["tuning_wide_samples"]))
+            if g:
+                res["gradients"].append(g)
+                log(f"tuning gradient {g['robot']}: rev/fwd {g['reverse_over_forward']:.2f}")
         save(res)
     if "compile" in sections:
         for fast in (True, False) if cfg["compile_plain"] else (True,):

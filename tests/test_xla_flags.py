@@ -140,6 +140,7 @@ def test_the_cli_knows_each_plants_joints_before_jax_starts():
         assert cli.PLANT_DOF[name] == cli.make_plant(name).dof, name
     cfg = load_tune_config(None, {"samples": 64, "devices": 2})
     assert cli._tuning_loop_bytes(cfg) == _xla_flags.tuning_loop_bytes(32, cli.PLANT_DOF[cfg["plant"]])
+    assert cli._tuning_loop_bytes(dict(cfg, backend="mjx")) is None
 
 
 _TUNING_LOOPS = """

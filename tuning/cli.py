@@ -82,11 +82,14 @@ PLANT_DOF = {"rx60": 3, "single_joint": 1, "planar2": 2, "planar3": 3, "puma560"
 """Joints of each config plant (:func:`make_plant`), known before JAX starts."""
 
 
-def _tuning_loop_bytes(cfg) -> int:
+def _tuning_loop_bytes(cfg) -> int | None:
     """The small-loop threshold for this job's training batch (:func:`robjax._xla_flags.tuning_loop_bytes`):
-    the samples per device (``devices="all"`` counted as one, as on a CPU) and the plant's joints."""
+    the samples per device (``devices="all"`` counted as one, as on a CPU) and the plant's joints;
+    None (the import-time value) for the MJX backend, whose loops the rule was not sized on."""
     from robjax import _xla_flags
 
+    if cfg["backend"] != "analytic":
+        return None
     devices = 1 if cfg["devices"] == "all" else cfg["devices"]
     return _xla_flags.tuning_loop_bytes(-(-cfg["samples"] // devices), PLANT_DOF[cfg["plant"]])
 
