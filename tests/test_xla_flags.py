@@ -173,3 +173,34 @@ def test_the_cli_threshold_compiles_a_wider_training_batch_into_one_kernel_per_l
         run = subprocess.run([sys.executable, "-c", _TUNING_LOOPS, mode], env=env, capture_output=True, text=True, check=True)
         hoisted[mode] = json.loads(run.stdout.strip().splitlines()[-1])
     assert not all(hoisted["import"]) and all(hoisted["cli"]) and hoisted["cli"], hoisted
+
+
+_PUBLIC_HELPER = """
+import json, os
+import tuning
+first = tuning.size_cpu_loops(64, 3)
+import jax.numpy as jnp
+jnp.ones(1).block_until_ready()
+print(json.dumps([first, tuning.size_cpu_loops(64, 3), os.environ["XLA_FLAGS"]]))
+"""
+
+
+def test_size_cpu_loops_acts_before_the_backend_starts_only():
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    env.pop("ROBJAX_KEEP_XLA_FLAGS", None)
+    env.pop("XLA_FLAGS", None)
+    run = subprocess.run([sys.executable, "-c", _PUBLIC_HELPER], env=env, capture_output=True, text=True, check=True)
+    first, late, flags = json.loads(run.stdout.strip().splitlines()[-1])
+    assert first and not late
+    assert f"xla_cpu_small_while_loop_byte_threshold={_xla_flags.tuning_loop_bytes(64, 3)}" in flags
+
+
+def test_size_cpu_loops_names_a_bad_argument():
+    import pytest
+
+    import tuning
+
+    with pytest.raises(ValueError, match="samples_per_device"):
+        tuning.size_cpu_loops(0, 3)
+    with pytest.raises(ValueError, match="dof"):
+        tuning.size_cpu_loops(16, 2.5)
