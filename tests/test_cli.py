@@ -334,3 +334,19 @@ def test_compilation_cache_dir_follows_the_environment(monkeypatch, tmp_path):
     for off in ("0", "off", "false"):
         monkeypatch.setenv("ROBJAX_COMPILATION_CACHE", off)
         assert cli.compilation_cache_dir() is None
+
+
+def test_devices_on_cpu_makes_host_devices_in_a_fresh_process(tmp_path):
+    """``--devices 2`` on a CPU: the tuning package imports jax before the command line runs,
+    but no backend has started, so the host devices are still made and the samples split over
+    them (it failed with "devices: 2 requested, 1 available" while the guard looked for jax in
+    sys.modules)."""
+    cfg = _write(tmp_path, "tiny.toml", TINY.format(iters=2))
+    out = str(tmp_path / "out")
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    env.pop("XLA_FLAGS", None)
+    p = subprocess.run([sys.executable, TUNE, cfg, "--devices", "2", "--out", out], capture_output=True, text=True,
+                       timeout=300, env=env)
+    assert p.returncode == 0, p.stderr[-2000:]
+    with open(os.path.join(out, "result.json")) as f:
+        assert json.load(f)["devices"] == ["cpu:0", "cpu:1"]

@@ -99,12 +99,13 @@ def _setup_jax(devices, loop_bytes=None):
     small-loop threshold (:func:`robjax._xla_flags.set_small_loop_bytes`; both before JAX
     starts); returns (jax, the number of devices the samples are split over: ``"all"`` is every
     local device)."""
+    from robjax import _xla_flags
     if loop_bytes is not None:
-        from robjax import _xla_flags
         _xla_flags.set_small_loop_bytes(loop_bytes)
     if devices != "all" and devices > 1 and "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-        import sys
-        if "jax" not in sys.modules:  # on CPU, host devices can only be made before JAX starts
+        # on CPU, host devices can only be made before JAX starts its backend (importing jax
+        # does not start one: the tuning package imports it before this runs)
+        if not _xla_flags._backend_started():
             os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
                                        f" --xla_force_host_platform_device_count={devices}").strip()
     import jax
