@@ -39,10 +39,10 @@ def main(out, robot="puma560", rows="all"):
     jax.config.update("jax_enable_x64", True)
     os.makedirs(out, exist_ok=True)
     res = dict(device=str(jax.devices()[0]), robot=robot, rollouts=[], gradients=[], tuning=[])
-    name = "gpu_pin_ab.json" if robot == "puma560" else f"gpu_pin_ab_{robot}.json"
+    path = os.path.join(out, "gpu_pin_ab.json" if robot == "puma560" else f"gpu_pin_ab_{robot}.json")
 
     def save():
-        bench._atomic_write(os.path.join(out, name), json.dumps(res, indent=1))
+        bench._atomic_write(path, json.dumps(res, indent=1))
 
     pair = ("barrier", "none")
     for dtype, B in (("float64", 1024), ("float32", 1024), ("float64", 16384), ("float32", 16384)):

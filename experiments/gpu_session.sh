@@ -46,23 +46,22 @@ python3 -c "import jax, mujoco, optax; print(jax.__version__, jax.devices(), muj
 # import robjax adds an XLA:CPU flag to XLA_FLAGS (robjax._xla_flags): check that this jax knows it
 python3 -c "import robjax, jax; jax.numpy.ones(1).block_until_ready(); print('robjax XLA_FLAGS ok')" 2>&1 | tail -2 | tee -a "$OUT/gpu.txt" \
   | grep -q "XLA_FLAGS ok" || { export ROBJAX_KEEP_XLA_FLAGS=1; echo "XLA flag refused: ROBJAX_KEEP_XLA_FLAGS=1" | tee -a "$OUT/gpu.txt"; }
+# pytest -v so that a run cut by its timeout still names the tests that passed (session 26: 13 of
+# 47 in 200 s on an H200, the GPU compiles each test's functions cold)
+pytest_named() { timeout "$1" python3 -m pytest -v -p no:cacheprovider "${@:2}" 2>&1 \
+  | grep -E "PASS|FAIL|ERROR|passed|failed" | tee "$OUT/pytest_gpu.txt"; }
 if [ "$MODE" = install ]; then
   :
 elif [ "$MODE" = verify ]; then
   timeout 60 python3 experiments/gpu_smoke_pins.py 2>&1 | grep -v -i warn | tee "$OUT/gpu_smoke_pins.txt"
-  # -v: a run cut by its timeout still names the tests that passed (session 26: 13 of 47 in 200 s
-  # on an H200, the GPU compiles each test's functions cold)
-  timeout 200 python3 -m pytest -v -p no:cacheprovider tests/test_fast_paths.py \
-    tests/test_fused_rollout.py "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode" 2>&1 \
-    | grep -E "PASS|FAIL|ERROR|passed|failed" | tee "$OUT/pytest_gpu.txt"
+  pytest_named 200 tests/test_fast_paths.py tests/test_fused_rollout.py \
+    "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode"
 elif [ "$MODE" = pindof ]; then
   timeout 100 python3 experiments/gpu_pin_ab.py "$OUT" rx60 rollouts 2>&1 | grep -v -i warn | tee "$OUT/gpu_pin_ab_rx60.txt"
-  # -v: a run cut by its timeout still names the tests that passed
-  timeout 140 python3 -m pytest -v -p no:cacheprovider tests/test_fused_rollout.py::test_kernel_and_loop_equal_simulate \
+  pytest_named 140 tests/test_fused_rollout.py::test_kernel_and_loop_equal_simulate \
     tests/test_fused_rollout.py::test_gradient_jit_and_vmap "tests/test_fast_paths.py::test_gradients_match_reference[rx60]" \
     tests/test_fast_paths.py::test_forward_dynamics_second_derivatives_match_reference \
-    tests/test_fast_paths.py::test_vmap_over_plants_and_float32 "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode" \
-    2>&1 | grep -E "PASS|FAIL|ERROR|passed|failed" | tee "$OUT/pytest_gpu.txt"
+    tests/test_fast_paths.py::test_vmap_over_plants_and_float32 "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode"
 elif [ "$MODE" = pinab ]; then
   timeout 400 python3 experiments/gpu_pin_ab.py "$OUT" 2>&1 | grep -v -i warn | tee "$OUT/gpu_pin_ab.txt"
 elif [ "$MODE" = minimal ]; then

@@ -98,18 +98,30 @@ def _jaxlib_knows(flag: str) -> bool:
     return False
 
 
+def _backend_option_entries(tokens: list[str]) -> tuple[int | None, list[str]]:
+    """(index of the ``--xla_backend_extra_options`` token in ``tokens`` or None, its
+    comma-separated entries)."""
+    at = next((i for i, t in enumerate(tokens) if t.startswith(_EXTRA + "=")), None)
+    return at, ([] if at is None else [e for e in tokens[at].split("=", 1)[1].split(",") if e])
+
+
+def _with_entries(tokens: list[str], at: int | None, entries: list[str]) -> list[str]:
+    """``tokens`` with its ``--xla_backend_extra_options`` (at ``at``; appended where None)
+    holding ``entries``."""
+    merged = f"{_EXTRA}={','.join(entries)}"
+    return tokens + [merged] if at is None else tokens[:at] + [merged] + tokens[at + 1:]
+
+
 def _with_backend_options(tokens: list[str], known) -> tuple[list[str], list[str]]:
     """``tokens`` (``XLA_FLAGS`` split) with :data:`BACKEND_OPTIONS` merged into its
     ``--xla_backend_extra_options`` (appended where there is none), and the options added:
     none that the user's list already sets or that ``known`` says this jaxlib lacks."""
-    at = next((i for i, t in enumerate(tokens) if t.startswith(_EXTRA + "=")), None)
-    entries = [] if at is None else [e for e in tokens[at].split("=", 1)[1].split(",") if e]
+    at, entries = _backend_option_entries(tokens)
     keys = {e.split("=", 1)[0] for e in entries}
     added = [o for o in BACKEND_OPTIONS if o.split("=", 1)[0] not in keys and known(o) and known(_EXTRA)]
     if not added:
         return tokens, []
-    merged = f"{_EXTRA}={','.join(entries + added)}"
-    return (tokens + [merged] if at is None else tokens[:at] + [merged] + tokens[at + 1:]), added
+    return _with_entries(tokens, at, entries + added), added
 
 
 def add_cpu_flags(environ=os.environ, known=_jaxlib_knows) -> list[str]:
@@ -144,15 +156,11 @@ def set_small_loop_bytes(nbytes: int, environ=os.environ) -> bool:
     setting wins)."""
     if environ.get("ROBJAX_KEEP_XLA_FLAGS") == "1" or _backend_started():
         return False
-    ours = f"{_THRESHOLD}={SMALL_LOOP_BYTES}"
+    ours = BACKEND_OPTIONS[0]
     tokens = environ.get("XLA_FLAGS", "").split()
-    for i, t in enumerate(tokens):
-        if t.startswith(_EXTRA + "="):
-            entries = t.split("=", 1)[1].split(",")
-            if ours not in entries:
-                return False
-            entries[entries.index(ours)] = f"{_THRESHOLD}={int(nbytes)}"
-            tokens[i] = f"{_EXTRA}={','.join(entries)}"
-            environ["XLA_FLAGS"] = " ".join(tokens)
-            return True
-    return False
+    at, entries = _backend_option_entries(tokens)
+    if ours not in entries:
+        return False
+    entries[entries.index(ours)] = f"{_THRESHOLD}={int(nbytes)}"
+    environ["XLA_FLAGS"] = " ".join(_with_entries(tokens, at, entries))
+    return True

@@ -525,14 +525,16 @@ def tuning_job_case(controller: str, overrides: dict | None = None):
     return cfg, prob, axes, n, n_real, args
 
 
-def measure_tuning_gradient(controller: str, repeats: int, split: bool = True, samples: int | None = None) -> dict:
+def measure_tuning_gradient(controller: str, repeats: int, split: bool = True, samples: int | None = None,
+                            note: str = "") -> dict:
     """Reverse-mode cost at the tuning batch size: the default ``robjax-tune`` problem
     (``tuning/configs/default.toml``: RX-60, 16 training samples, 300 RK4 steps) - its loss
     and per-sample gradient (:func:`tuning.objective.make_loss_and_grad`, what
     :func:`tuning.tune` calls every iteration) against its loss alone
     (:func:`tuning.objective.make_loss`), one device, the three timed in alternation;
     ``split``: with :func:`measure_reverse_split` (``reverse_split``); ``samples``: that many
-    training samples instead of the job's (a user's wider Monte Carlo batch)."""
+    training samples instead of the job's (a user's wider Monte Carlo batch); ``note``: added
+    to the row's label."""
     import jax
 
     from tuning import params as _params
@@ -552,7 +554,7 @@ def measure_tuning_gradient(controller: str, repeats: int, split: bool = True, s
     (fwd, fwd_first, fwd_n), (rev, rev_first, rev_n), (fm, fm_first, fm_n) = (
         (best, cs + first, launch_count(c.as_text())["launches"]) for (best, first), cs, c in zip(timed, compile_s, compiled))
     p = _params.count(prob.free, prob.gains)
-    job = "robjax-tune default" if samples is None else f"robjax-tune default, {samples} samples"
+    job = ("robjax-tune default" if samples is None else f"robjax-tune default, {samples} samples") + note
     return dict(robot=f"{cfg['plant']} {controller} ({job})", batch=n, steps=prob.steps,
                 n_params=p, forward_s=fwd, reverse_s=rev, forward_mode_s=fm,
                 reverse_over_forward=rev / fwd, forward_mode_over_forward=fm / fwd,
@@ -571,8 +573,9 @@ cfg = load_tune_config(None, {{"samples": {samples}}})
 loop_bytes = cli._tuning_loop_bytes(cfg)
 cli._setup_jax(cfg["devices"], loop_bytes=loop_bytes)
 from robjax import bench
-g = bench.measure_tuning_gradient({controller!r}, {repeats}, split=False, samples={samples})
-g.update(robot=g["robot"][:-1] + ", robjax-tune's loop threshold)", loop_bytes=loop_bytes)
+g = bench.measure_tuning_gradient({controller!r}, {repeats}, split=False, samples={samples},
+                                 note=", robjax-tune's loop threshold")
+g["loop_bytes"] = loop_bytes
 print(json.dumps(bench._jsonable(g)))
 """
 

@@ -17,6 +17,16 @@ OPTION = _xla_flags.BACKEND_OPTIONS[0]
 EXTRA = f"--xla_backend_extra_options={OPTION}"
 
 
+def _fresh_env(**xla_flags):
+    """The environment of a fresh CPU process in which robjax sets its own flags
+    (``XLA_FLAGS=...`` to start from that instead of none)."""
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    env.pop("ROBJAX_KEEP_XLA_FLAGS", None)
+    env.pop("XLA_FLAGS", None)
+    env.update(xla_flags)
+    return env
+
+
 def test_flag_added_only_where_the_user_has_not_set_it(monkeypatch):
     monkeypatch.setattr(_xla_flags, "_backend_started", lambda: False)
     env = {"XLA_FLAGS": "--xla_dump_to=/tmp/x"}
@@ -62,9 +72,8 @@ def test_small_loop_hoisting_gives_the_same_numbers():
     (threshold 0, set by the user), each in a fresh process: the same final state."""
     out = {}
     for name, flags in (("robjax", ""), ("off", "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=0")):
-        env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
-        env.pop("ROBJAX_KEEP_XLA_FLAGS", None)
-        run = subprocess.run([sys.executable, "-c", _HOISTED], env=env, capture_output=True, text=True, check=True)
+        run = subprocess.run([sys.executable, "-c", _HOISTED], env=_fresh_env(XLA_FLAGS=flags), capture_output=True,
+                             text=True, check=True)
         out[name] = json.loads(run.stdout.strip().splitlines()[-1])
     assert out["robjax"]["hoisted"] >= 1 and out["off"]["hoisted"] == 0
     np.testing.assert_allclose(out["robjax"]["q"], out["off"]["q"], rtol=1e-13, atol=1e-15)
@@ -167,10 +176,8 @@ def test_the_cli_threshold_compiles_a_wider_training_batch_into_one_kernel_per_l
     for its batch every loop is one kernel."""
     hoisted = {}
     for mode in ("import", "cli"):
-        env = dict(os.environ, JAX_PLATFORMS="cpu")
-        env.pop("ROBJAX_KEEP_XLA_FLAGS", None)
-        env.pop("XLA_FLAGS", None)
-        run = subprocess.run([sys.executable, "-c", _TUNING_LOOPS, mode], env=env, capture_output=True, text=True, check=True)
+        run = subprocess.run([sys.executable, "-c", _TUNING_LOOPS, mode], env=_fresh_env(), capture_output=True,
+                             text=True, check=True)
         hoisted[mode] = json.loads(run.stdout.strip().splitlines()[-1])
     assert not all(hoisted["import"]) and all(hoisted["cli"]) and hoisted["cli"], hoisted
 
@@ -186,10 +193,8 @@ print(json.dumps([first, tuning.size_cpu_loops(64, 3), os.environ["XLA_FLAGS"]])
 
 
 def test_size_cpu_loops_acts_before_the_backend_starts_only():
-    env = dict(os.environ, JAX_PLATFORMS="cpu")
-    env.pop("ROBJAX_KEEP_XLA_FLAGS", None)
-    env.pop("XLA_FLAGS", None)
-    run = subprocess.run([sys.executable, "-c", _PUBLIC_HELPER], env=env, capture_output=True, text=True, check=True)
+    run = subprocess.run([sys.executable, "-c", _PUBLIC_HELPER], env=_fresh_env(), capture_output=True, text=True,
+                         check=True)
     first, late, flags = json.loads(run.stdout.strip().splitlines()[-1])
     assert first and not late
     assert f"xla_cpu_small_while_loop_byte_threshold={_xla_flags.tuning_loop_bytes(64, 3)}" in flags
