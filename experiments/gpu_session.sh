@@ -31,12 +31,15 @@
 #                                                      chain of 3 joints need the barriers on a GPU?),
 #                                                      then pytest -v of the GPU branches session 26's
 #                                                      verify run did not reach (~250 s)
+#   bash experiments/gpu_session.sh OUT_DIR loops      plain simulate's cost per GPU time step at the MJX batch,
+#                                                      as shipped and with CUDA-graph while loops
+#                                                      (experiments/gpu_loop_overhead.py), then pindof (~450 s)
 #   bash experiments/gpu_session.sh OUT_DIR install    the wheels and the checks only
 set -u
 OUT=${1:?usage: gpu_session.sh OUT_DIR [followup]}
 MODE=${2:-all}
 case "$MODE" in  # an unknown mode must not fall through to the ~420 s "all"
-  all|followup|fused|gradients|gradients_short|refresh|minimal|batchprobe|compact|pinab|pindof|verify|install) ;;
+  all|followup|fused|gradients|gradients_short|refresh|minimal|batchprobe|compact|pinab|pindof|loops|verify|install) ;;
   *) echo "gpu_session.sh: unknown mode '$MODE'" >&2; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
@@ -56,7 +59,12 @@ elif [ "$MODE" = verify ]; then
   timeout 60 python3 experiments/gpu_smoke_pins.py 2>&1 | grep -v -i warn | tee "$OUT/gpu_smoke_pins.txt"
   pytest_named 200 tests/test_fast_paths.py tests/test_fused_rollout.py \
     "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode"
-elif [ "$MODE" = pindof ]; then
+elif [ "$MODE" = pindof ] || [ "$MODE" = loops ]; then
+  if [ "$MODE" = loops ]; then
+    timeout 110 python3 experiments/gpu_loop_overhead.py "$OUT" shipped fused 2>&1 | grep -v -i warn | tee "$OUT/gpu_loop_overhead.txt"
+    XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
+      timeout 110 python3 experiments/gpu_loop_overhead.py "$OUT" cmdbuf 2>&1 | grep -v -i warn | tee -a "$OUT/gpu_loop_overhead.txt"
+  fi
   timeout 100 python3 experiments/gpu_pin_ab.py "$OUT" rx60 rollouts 2>&1 | grep -v -i warn | tee "$OUT/gpu_pin_ab_rx60.txt"
   pytest_named 140 tests/test_fused_rollout.py::test_kernel_and_loop_equal_simulate \
     tests/test_fused_rollout.py::test_gradient_jit_and_vmap "tests/test_fast_paths.py::test_gradients_match_reference[rx60]" \
