@@ -433,28 +433,40 @@ def test_rnea_pins_cut_the_reverse_pass_duplication_on_cpu():
 
 def test_pins_off_the_cpu_are_optimization_barriers_and_keep_values_and_gradients(monkeypatch):
     """Off the CPU, _unrolled.materialize holds the joint trig and M, n behind an
-    optimisation barrier (Puma 560 float64 PD rollout at batch 1024 on an H100: 256 -> 34 us
-    per step), while the forward-dynamics tangent's RNEA pins (materialize_on_cpu) stay
-    no-ops there; a 3-link's batched forward dynamics and its gradients through those
-    barriers equal the reference path's (checked here on CPU by selecting the GPU branch)."""
+    optimisation barrier from _unrolled.GPU_PIN_MIN_DOF joints on (Puma 560 float64 PD
+    rollout at batch 1024 on an H100: 256 -> 34 us per step; a 3-joint chain runs faster
+    without), while the forward-dynamics tangent's RNEA pins (materialize_on_cpu) stay no-ops
+    there; a 4-link's batched forward dynamics and its gradients through those barriers equal
+    the reference path's, and a 3-link's have none (checked here on CPU by selecting the GPU
+    branch)."""
     from robjax.plants import _unrolled
 
-    arm, q, qd, tau = _batch("planar3")
-    assert arm.dof >= max(_unrolled.PIN_TRIG_MIN_DOF, _unrolled.PIN_MODEL_MIN_DOF)
+    arm = plants.planar(4, lengths=[0.5, 0.4, 0.3, 0.2], masses=[2.0, 1.5, 1.0, 0.5])
+    q = jnp.linspace(-1.0, 1.0, 4 * arm.dof).reshape(4, arm.dof)
+    qd, tau = jnp.cos(q), jnp.sin(2 * q)
+    assert arm.dof >= _unrolled.GPU_PIN_MIN_DOF >= max(_unrolled.PIN_TRIG_MIN_DOF, _unrolled.PIN_MODEL_MIN_DOF)
+    arm3, q3, qd3, tau3 = _batch("planar3")
 
-    def loss(q, qd, tau):
+    def loss(arm, q, qd, tau):
         return jnp.sum(jax.vmap(lambda q, qd, tau: dyn.forward_dynamics(arm, q, qd, tau))(q, qd, tau) ** 2)
 
+    def grad():  # a new function each time: traced afresh under the branch selected
+        return jax.jit(jax.value_and_grad(functools.partial(loss, arm), argnums=(0, 1, 2)))
+
     with dyn.fast_path(False):
-        want, want_grad = jax.jit(jax.value_and_grad(loss, argnums=(0, 1, 2)))(q, qd, tau)
+        want, want_grad = grad()(q, qd, tau)
     with monkeypatch.context() as mp:
         mp.setattr(jax, "default_backend", lambda: "gpu")
+        assert _unrolled.pin_min_dof(3) == _unrolled.GPU_PIN_MIN_DOF
         x = jnp.ones(3)
         assert "optimization_barrier" in str(jax.make_jaxpr(lambda x: _unrolled.materialize((x, 2.0), x[0]))(x))
         assert str(jax.make_jaxpr(lambda x: _unrolled.materialize_on_cpu(x, x[0]))(x)).count("div") == 0
-        jaxpr = str(jax.make_jaxpr(loss)(q, qd, tau))
-        assert jaxpr.count("optimization_barrier") >= 2  # the trig pins and the M, n pins
-        got, got_grad = jax.jit(jax.value_and_grad(loss, argnums=(0, 1, 2)))(q, qd, tau)
+        assert str(jax.make_jaxpr(functools.partial(loss, arm))(q, qd, tau)).count("optimization_barrier") >= 2
+        assert "optimization_barrier" not in str(jax.make_jaxpr(functools.partial(loss, arm3))(q3, qd3, tau3))
+        got, got_grad = grad()(q, qd, tau)
+    assert _unrolled.pin_min_dof(3) == 3  # back on the CPU
     np.testing.assert_allclose(got, want, rtol=1e-10)
     for g, w in zip(got_grad, want_grad):
         np.testing.assert_allclose(g, w, rtol=1e-9, atol=1e-10)
+
+

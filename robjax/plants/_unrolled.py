@@ -177,6 +177,23 @@ divisions (2 CPU cores, one-process A/B, PD rollout float32: 0.29 -> 0.26 / 13.3
 RX-60 45-47 against 79-83, Puma 560 140-260 against 358-382)."""
 
 
+GPU_PIN_MIN_DOF = 4
+"""Off the CPU (where :func:`materialize` is an optimisation barrier), the joint trig and M, n
+are pinned from this many joints on (at least :data:`PIN_TRIG_MIN_DOF` /
+:data:`PIN_MODEL_MIN_DOF`): the barriers rescue the Puma 560 (float64 PD rollout at batch 1024,
+H200: 259 -> 32 us per step) but slow a 3-joint chain, which XLA:GPU fuses well without them
+(RX-60 PD rollout, barrier -> none, H200, session 27: float64 12.7 -> 10.6 / 14.3 -> 12.6 us
+per step at batch 1024 / 16384, float32 10.2 -> 9.0 / 10.7 -> 9.9; the default robjax-tune
+job's forward-mode gradient, session 26: 18.7 -> 16.3 ms PID, 16.7 -> 14.0 ms computed
+torque; experiments/results/gpu_pins_s27.md)."""
+
+
+def pin_min_dof(cpu_min: int) -> int:
+    """The fewest joints a chain needs for :func:`materialize`'s pins on this backend:
+    ``cpu_min`` on CPU, at least :data:`GPU_PIN_MIN_DOF` elsewhere."""
+    return cpu_min if jax.default_backend() == "cpu" else max(cpu_min, GPU_PIN_MIN_DOF)
+
+
 REUSE_TRIG = True
 """The forward-dynamics tangent reads the primal's joint cos and sin (:func:`joint_trig`,
 kept with the LDL^T factors) instead of recomputing them: a reverse pass then evaluates no
@@ -215,12 +232,12 @@ def _given_trig_jvp(primals, tangents):
 
 def joint_trig(links, q, pin=True):
     """[(cos, sin)] of each revolute joint's angle q_i + offset_i (None for a prismatic
-    joint); with ``pin``, from :data:`PIN_TRIG_MIN_DOF` joints on each pair is
+    joint); with ``pin``, from :data:`PIN_TRIG_MIN_DOF` joints on (:func:`pin_min_dof`) each pair is
     :func:`materialize`-d: XLA's CPU fusion otherwise recomputes them in every fusion that
     reads them (Puma 560 PD step: 67 sines and 63 cosines for 6 joints); a 2-link's few
     duplicates cost less than the divisions.  ``pin=False`` inside a Pallas kernel, which has
     no optimisation barrier (:mod:`robjax.fused_rollout`)."""
-    pin = pin and len(links) >= PIN_TRIG_MIN_DOF
+    pin = pin and len(links) >= pin_min_dof(PIN_TRIG_MIN_DOF)
     out = []
     for lk, qi in zip(links, q):
         if not lk["rev"]:
@@ -439,13 +456,13 @@ def divide_by_one(tree, like):
 def mass_matrix_and_bias(chain, q, qd):
     """(M, n_rigid, trig) as scalar lists from one shared kinematics pass (trig and rotations
     computed once): the inputs of a forward-dynamics solve (:func:`materialize`-d from
-    :data:`PIN_MODEL_MIN_DOF` joints), and the :func:`joint_trig` used."""
+    :data:`PIN_MODEL_MIN_DOF` joints on, :func:`pin_min_dof`), and the :func:`joint_trig` used."""
     n = chain.dof
     links, a0 = link_data(chain)
     trig = joint_trig(links, _split(q, n))
     kin = kinematics(links, _split(q, n), trig=trig)
     M, bias = crba(links, kin), rnea(links, a0, kin, _split(qd, n), [0.0] * n)
-    if n >= PIN_MODEL_MIN_DOF:
+    if n >= pin_min_dof(PIN_MODEL_MIN_DOF):
         M, bias = materialize((M, bias), q[0])
     return M, bias, trig
 
