@@ -464,7 +464,7 @@ def test_pins_off_the_cpu_are_optimization_barriers_and_keep_values_and_gradient
         assert str(jax.make_jaxpr(functools.partial(loss, arm))(q, qd, tau)).count("optimization_barrier") >= 2
         assert "optimization_barrier" not in str(jax.make_jaxpr(functools.partial(loss, arm3))(q3, qd3, tau3))
         got, got_grad = grad()(q, qd, tau)
-    assert _unrolled.pin_min_dof(3) == 3  # back on the CPU
+    assert _unrolled.pin_min_dof(3) == (3 if jax.default_backend() == "cpu" else _unrolled.GPU_PIN_MIN_DOF)
     np.testing.assert_allclose(got, want, rtol=1e-10)
     for g, w in zip(got_grad, want_grad):
         np.testing.assert_allclose(g, w, rtol=1e-9, atol=1e-10)
