@@ -58,7 +58,7 @@ def config(quick: bool, platform_name: str) -> dict:
             mujoco_samples=2, rollout_batch=16, grad_batch=16, grad_steps=20,
             memory_horizons=[20], checkpoint_every=10, compile_steps=20, compile_plain=False,
             hand_batches=[16], hand_steps=20, extra=[], profile_batches=[16],
-            fused_cases=[("planar2", "float32", 16, 20)],
+            fused_cases=[("planar2", "float32", 16, 20), ("planar2", "float32", 16, 20, "monte_carlo")],
             unroll_cases=[("planar2", 16, 20, (1, 4))],
         )
     gpu = platform_name != "cpu"
@@ -83,9 +83,11 @@ def config(quick: bool, platform_name: str) -> dict:
         # batches in float64 (the ratio to MJX), the Puma
         fused_cases=([("planar2", "float32", 1024, 1000), ("planar2", "float32", 1 << 20, 1000),
                       ("planar2", "float32", 16384, 200), ("puma560", "float32", 16384, 200)]
-                     + [(r, "float64", B, 200) for r in ("planar2", "puma560") for B in (1024, 16384)]) if gpu else
+                     + [(r, "float64", B, 200) for r in ("planar2", "puma560") for B in (1024, 16384)]
+                     + [(r, "float64", 16384, 200, "monte_carlo") for r in ("planar2", "puma560")]) if gpu else
                     [("planar2", "float32", 16, 200), ("planar2", "float32", 1024, 1000), ("planar2", "float32", 4096, 200),
-                     ("puma560", "float32", 4096, 200)] + [(r, "float64", B, 200) for r in ("planar2", "puma560") for B in (16, 256)],
+                     ("puma560", "float32", 4096, 200)] + [(r, "float64", B, 200) for r in ("planar2", "puma560") for B in (16, 256)]
+                    + [("puma560", "float64", 256, 200, "monte_carlo")],
         # kernels per step and launch cost; scan unrolling (XLA may fuse across unrolled steps)
         profile_batches=[1, 1024] if gpu else [16],
         unroll_cases=[("hand", 1024, 1000, (1, 10, 50)), ("planar2", 1024, 1000, (1, 10, 50)),
@@ -413,17 +415,27 @@ def mujoco_rollout_open_loop(robot, batch, steps):
     return batch * steps / (time.perf_counter() - t0)
 
 
-def measure_fused(robot, dtype_name, B, steps, repeats):
+def monte_carlo_spec():
+    """The bench's Monte Carlo over plants: link masses x U(0.8, 1.2), a payload of U(0, 2)
+    kg, viscous friction x U(0.5, 1.5), each drawn per sample."""
+    from robjax import uncertainty as u
+
+    return u.Spec((u.scale("mass", 0.8, 1.2), u.set_uniform("payload_mass", 0.0, 2.0), u.scale("viscous", 0.5, 1.5)))
+
+
+def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal"):
     """:func:`robjax.fused_rollout.pd_setpoint_rollout` (the whole-horizon kernel on a GPU,
-    its plain loop elsewhere) on the bench's closed loop: PD to the set point, Euler, dt."""
+    its plain loop elsewhere) on the bench's closed loop: PD to the set point, Euler, dt;
+    ``plants="monte_carlo"``: each environment its own plant (:func:`monte_carlo_spec`)."""
     import jax
     import jax.numpy as jnp
 
-    from robjax import fused_rollout
+    from robjax import fused_rollout, uncertainty
 
     dtype = jnp.dtype(dtype_name)
-    plant = _robot(robot, dtype)
-    n = plant.dof
+    nominal = _robot(robot, dtype)
+    n = nominal.dof
+    plant = nominal if plants == "nominal" else uncertainty.sample(nominal, monte_carlo_spec(), jax.random.key(7), B)
     qr, _ = _setpoint(n, dtype)
     kernel = "pallas" if jax.default_backend() == "gpu" else "loop"
 
@@ -434,7 +446,7 @@ def measure_fused(robot, dtype_name, B, steps, repeats):
     q0 = _q0(B, n, dtype)
     f = ise(kernel)
     best, first = _timeit(f, q0, repeats=repeats)
-    out = dict(robot=robot, dtype=dtype_name, batch=B, steps=steps, kernel=kernel,
+    out = dict(robot=robot, dtype=dtype_name, batch=B, steps=steps, kernel=kernel, plants=plants,
                env_steps_per_s=B * steps / best, run_s=best, first_call_s=first)
     if kernel == "pallas" and B <= 16384:  # the kernel's numbers against the same step as a plain XLA loop
         a, b = np.asarray(f(q0), np.float64), np.asarray(ise("loop")(q0), np.float64)
@@ -803,8 +815,10 @@ def ratios(res: dict) -> list[dict]:
                 (1e9 if r["batch"] <= 1024 else 1e11) if res["env"]["platform"] != "cpu" else None)
     gpu = res["env"]["platform"] != "cpu"
     for f in res.get("fused", []):
-        tag = f"whole-horizon kernel ({f['kernel']}) {f['robot']} {f['dtype']}"
-        if f["robot"] == "planar2" and f["dtype"] == "float32":
+        mc = f.get("plants", "nominal") == "monte_carlo"
+        tag = f"whole-horizon kernel ({f['kernel']}) {f['robot']} {f['dtype']}" + (
+            ", Monte Carlo (per-sample masses, payload, friction) against MJX's nominal plant" if mc else "")
+        if f["robot"] == "planar2" and f["dtype"] == "float32" and not mc:
             h = _find(H, batch=f["batch"], steps=f["steps"])
             if h:
                 add(f"{tag} / hand-written loop, B={f['batch']} T={f['steps']}", f["env_steps_per_s"] / h["env_steps_per_s"], 0.5)
@@ -875,11 +889,13 @@ def markdown(res: dict) -> str:
     for r in res["mjx"]:
         lines.append(f"| {r['robot']} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['env_steps_per_s']:.3g} | {r['first_call_s']:.2f} |")
     lines += ["", "## Whole-horizon kernel (robjax.fused_rollout, PD set point)", "",
-              "| robot | dtype | batch | steps | kernel | env-steps/s | run s | first call s | ISE vs plain loop (max rel) |",
-              "| --- | --- | ---: | ---: | --- | ---: | ---: | ---: | ---: |"]
+              "Plants: `nominal` (one plant) or `monte_carlo` (each environment its own: link masses x U(0.8, 1.2), "
+              "payload U(0, 2) kg, viscous friction x U(0.5, 1.5); `bench.monte_carlo_spec`).", "",
+              "| robot | dtype | batch | steps | kernel | plants | env-steps/s | run s | first call s | ISE vs plain loop (max rel) |",
+              "| --- | --- | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: |"]
     for r in res.get("fused", []):
         diff = r.get("max_rel_diff_vs_loop")
-        lines.append(f"| {r['robot']} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['kernel']} | "
+        lines.append(f"| {r['robot']} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['kernel']} | {r.get('plants', 'nominal')} | "
                      f"{r['env_steps_per_s']:.3g} | {r['run_s']:.3g} | {r['first_call_s']:.2f} | "
                      f"{'' if diff is None else f'{diff:.1e}'} |")
     lines += ["", "## Baselines", "", "| baseline | env-steps/s |", "| --- | ---: |"]
@@ -1176,11 +1192,12 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
                 log(f"rollout {robot} {law} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g}")
         save(res)
     if "fused" in sections:
-        for robot, dt, B, T in cfg["fused_cases"]:
-            r = attempt(f"fused {robot} {dt} {B} T={T}", lambda: measure_fused(robot, dt, B, T, cfg["repeats"]))
+        for robot, dt, B, T, *mc in cfg["fused_cases"]:
+            kind = mc[0] if mc else "nominal"
+            r = attempt(f"fused {robot} {dt} {B} T={T} {kind}", lambda: measure_fused(robot, dt, B, T, cfg["repeats"], kind))
             if r:
                 res["fused"].append(r)
-                log(f"fused ({r['kernel']}) {robot} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g} env-steps/s "
+                log(f"fused ({r['kernel']}, {kind}) {robot} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g} env-steps/s "
                     f"(first {r['first_call_s']:.2f} s)")
         save(res)
     if "reference" in sections:

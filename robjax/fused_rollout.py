@@ -27,6 +27,7 @@ w.r.t. the initial states) is taken through the plain loop (``custom_vjp``).
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -44,10 +45,6 @@ KERNELS = ("auto", "pallas", "loop")
 
 def _constants(plant, kp, kd, q_ref):
     """The gains and reference as Python floats (ValueError naming a traced or bad one)."""
-    if not isinstance(plant, SerialChain):
-        raise ValueError(f"plant must be a robjax.plants.SerialChain, got {type(plant).__name__}")
-    if not all(is_concrete(x) for x in jax.tree.leaves(plant)):
-        raise ValueError("plant: every leaf must be concrete (the kernel folds the plant in as constants)")
     n = plant.dof
     out = []
     for name, v in (("kp", kp), ("kd", kd), ("q_ref", q_ref)):
@@ -60,22 +57,63 @@ def _constants(plant, kp, kd, q_ref):
     return out
 
 
-def _step_fn(plant, kp, kd, q_ref, dt, pin_trig=True):
-    """(q list, qd list) -> (q list, qd list, |q_r - q|^2): one period on scalars (arrays of
-    any one shape: a kernel block or the whole batch); ``pin_trig``: the joint trig's pins
+def _split_plant(plant, B):
+    """(one plant with every leaf that is equal over the batch, [(field, shape)] of the
+    leaves that vary, their elements as columns (B, k) float64 NumPy) of a batched plant
+    (every leaf with a leading axis of length B, as :func:`robjax.uncertainty.sample`
+    returns); an unbatched plant as it is, with no columns."""
+    if np.ndim(plant.mass) == 1:
+        return plant, [], np.zeros((B, 0))
+    constant, varying, cols = {}, [], []
+    for f in dataclasses.fields(plant):
+        if f.metadata.get("static", False):
+            continue
+        x = np.asarray(getattr(plant, f.name), np.float64)
+        if x.ndim == 0 or x.shape[0] != B:
+            raise ValueError(f"plant: a batched plant needs a leading axis of length batch = {B} on every leaf "
+                             f"(uncertainty.sample(plant, spec, key, {B})), got {f.name} with shape {x.shape}")
+        # NumPy, not jnp: under jit a jnp constant would be a tracer, not folded
+        constant[f.name] = x[0].astype(getattr(plant, f.name).dtype)  # a varying leaf's: its shape and dtype
+        if not np.all(x == x[:1]):
+            varying.append((f.name, x.shape[1:]))
+            cols.append(x.reshape(B, -1))
+    cols = np.concatenate(cols, 1) if cols else np.zeros((B, 0))
+    return dataclasses.replace(plant, **constant), varying, cols
+
+
+def _with_columns(plant, varying, cols):
+    """``plant`` with each varying leaf a :class:`~robjax.plants._unrolled.PerEnvLeaf` over
+    the arrays ``cols`` (one per element, in :func:`_split_plant`'s order)."""
+    if not varying:
+        return plant
+    leaves, k = {}, 0
+    for name, shape in varying:
+        idx = list(np.ndindex(*shape))
+        leaves[name] = _unrolled.PerEnvLeaf(dict(zip(idx, cols[k:k + len(idx)])), shape, getattr(plant, name).dtype)
+        k += len(idx)
+    return dataclasses.replace(plant, **leaves)
+
+
+def _step_fn(plant, varying, kp, kd, q_ref, dt, pin_trig=True):
+    """(q list, qd list, plant columns) -> (q list, qd list, |q_r - q|^2): one period on
+    scalars (arrays of any one shape: a kernel block or the whole batch); the plant's
+    varying leaves (``varying``, :func:`_split_plant`) are read from the columns, the rest are
+    constants; ``pin_trig``: the joint trig's pins
     (:func:`robjax.plants._unrolled.joint_trig`; off for a Pallas kernel: on a GPU they are
     optimisation barriers, which a kernel cannot lower)."""
     kp, kd, qr = _constants(plant, kp, kd, q_ref)
-    links, a0 = _unrolled.link_data(plant)
     n = plant.dof
+    fixed = None if varying else _unrolled.link_data(plant)
 
-    def step(q, qd):
+    def step(q, qd, cols):
+        p = _with_columns(plant, varying, cols)
+        links, a0 = fixed or _unrolled.link_data(p)
         err = [s.sub(qr[i], q[i]) for i in range(n)]
         tau = [s.sub(s.mul(kp[i], err[i]), s.mul(kd[i], qd[i])) for i in range(n)]
         kin = _unrolled.kinematics(links, q, pin=pin_trig)
         M = _unrolled.crba(links, kin)
         nb = _unrolled.rnea(links, a0, kin, qd, [0.0] * n)
-        f = _unrolled.friction(plant, qd)  # the chain's friction, zero terms pruned
+        f = _unrolled.friction(p, qd)  # the chain's friction, zero terms pruned
         qdd = _ldlt.ldlt_solve_scalars(M, [s.sub(s.sub(tau[i], f[i]), nb[i]) for i in range(n)])
         qd = [s.add(qd[i], s.mul(dt, qdd[i])) for i in range(n)]
         q = [s.add(q[i], s.mul(dt, qd[i])) for i in range(n)]
@@ -84,8 +122,9 @@ def _step_fn(plant, kp, kd, q_ref, dt, pin_trig=True):
     return step
 
 
-def _horizon(step, q, qd, steps, dt):
-    """fori_loop over the horizon: (q, qd, ISE) after ``steps`` periods from lists q, qd."""
+def _horizon(step, q, qd, cols, steps, dt):
+    """fori_loop over the horizon: (q, qd, ISE) after ``steps`` periods from lists q, qd
+    (``cols``: the plant's per-environment columns, constant over time)."""
     like = q[0]
 
     def arr(x):
@@ -93,7 +132,7 @@ def _horizon(step, q, qd, steps, dt):
 
     def body(_, c):
         q, qd, J = c
-        q, qd, e2 = step(list(q), list(qd))
+        q, qd, e2 = step(list(q), list(qd), cols)
         return tuple(map(arr, q)), tuple(map(arr, qd)), J + dt * arr(e2)
 
     q, qd, J = jax.lax.fori_loop(0, steps, body, (tuple(q), tuple(qd), like - like))
@@ -108,37 +147,44 @@ def _triton_params(block):
     return params(num_warps=max(1, block // 32), num_stages=1)
 
 
-def _pallas(step, q0, qd0, steps, dt, block, interpret):
+def _pallas(step, q0, qd0, cols, steps, dt, block, interpret):
     from jax.experimental import pallas as pl
 
     B, n = q0.shape
+    k = cols.shape[1]
     spec = pl.BlockSpec((block,), lambda i: (i,))
 
     def kernel(*refs):
         q = [r[...] for r in refs[:n]]
         qd = [r[...] for r in refs[n:2 * n]]
-        q, qd, J = _horizon(step, q, qd, steps, dt)
-        for r, v in zip(refs[2 * n:], q + qd + [J]):
+        c = [r[...] for r in refs[2 * n:2 * n + k]]
+        q, qd, J = _horizon(step, q, qd, c, steps, dt)
+        for r, v in zip(refs[2 * n + k:], q + qd + [J]):
             r[...] = v
 
     outs = pl.pallas_call(
-        kernel, grid=(B // block,), in_specs=[spec] * (2 * n), out_specs=[spec] * (2 * n + 1),
+        kernel, grid=(B // block,), in_specs=[spec] * (2 * n + k), out_specs=[spec] * (2 * n + 1),
         out_shape=[jax.ShapeDtypeStruct((B,), q0.dtype)] * (2 * n + 1), interpret=interpret,
         compiler_params=_triton_params(block),
-    )(*[q0[:, i] for i in range(n)], *[qd0[:, i] for i in range(n)])
+    )(*[q0[:, i] for i in range(n)], *[qd0[:, i] for i in range(n)], *[cols[:, j] for j in range(k)])
     return jnp.stack(outs[:n], 1), jnp.stack(outs[n:2 * n], 1), outs[2 * n]
 
 
-def _loop(step, q0, qd0, steps, dt):
+def _loop(step, q0, qd0, cols, steps, dt):
     n = q0.shape[1]
-    q, qd, J = _horizon(step, [q0[:, i] for i in range(n)], [qd0[:, i] for i in range(n)], steps, dt)
+    q, qd, J = _horizon(step, [q0[:, i] for i in range(n)], [qd0[:, i] for i in range(n)],
+                        [cols[:, j] for j in range(cols.shape[1])], steps, dt)
     return jnp.stack(q, 1), jnp.stack(qd, 1), J
 
 
 def pd_setpoint_rollout(plant, kp, kd, q_ref, q0, qd0=None, *, dt: float, steps: int,
                         kernel: str = "auto", block: int = 128, interpret: bool = False):
     """(q_T (B, n), qd_T (B, n), ISE (B,)) of PD set-point regulation from a batch of initial
-    states (module docstring).  ``kernel``: "pallas" (one GPU kernel for the whole horizon;
+    states (module docstring).  ``plant``: one chain for every environment, or a batched
+    one (every leaf with a leading axis of length B, as :func:`robjax.uncertainty.sample`
+    returns), a Monte Carlo over payloads, masses or friction: its leaves equal over the
+    batch are folded in as constants, each element of the others is read per environment
+    (one more kernel input).  ``kernel``: "pallas" (one GPU kernel for the whole horizon;
     ``interpret=True`` runs it on any backend, slowly, to check it), "loop" (the same step
     as a plain ``fori_loop`` over the batch) or "auto" (pallas on a GPU, else loop).  The batch
     is padded to a multiple of ``block`` for the kernel."""
@@ -150,35 +196,40 @@ def pd_setpoint_rollout(plant, kp, kd, q_ref, q0, qd0=None, *, dt: float, steps:
         raise ValueError(f"dt must be a positive number, got {dt!r}")
     if not (isinstance(block, int) and block >= 1 and block & (block - 1) == 0):
         raise ValueError(f"block must be a positive power of two, got {block!r}")
+    if not isinstance(plant, SerialChain):
+        raise ValueError(f"plant must be a robjax.plants.SerialChain, got {type(plant).__name__}")
     q0 = jnp.asarray(q0)
     if q0.ndim != 2 or q0.shape[1] != plant.dof:
         raise ValueError(f"q0 must have shape (batch, {plant.dof}), got {q0.shape}")
     qd0 = jnp.zeros_like(q0) if qd0 is None else jnp.asarray(qd0, q0.dtype)
     if qd0.shape != q0.shape:
         raise ValueError(f"qd0 must have the shape of q0 {q0.shape}, got {qd0.shape}")
+    if not all(is_concrete(x) for x in jax.tree.leaves(plant)):
+        raise ValueError("plant: every leaf must be concrete (the kernel folds the plant in as constants)")
+    plant, varying, cols = _split_plant(plant, q0.shape[0])
     use_pallas = kernel == "pallas" or (kernel == "auto" and jax.default_backend() == "gpu")
-    step = _step_fn(plant, kp, kd, q_ref, float(dt), pin_trig=not use_pallas)
-    return _rollout(step, float(dt), steps, block, interpret, use_pallas, q0, qd0)
+    step = _step_fn(plant, varying, kp, kd, q_ref, float(dt), pin_trig=not use_pallas)
+    return _rollout(step, float(dt), steps, block, interpret, use_pallas, q0, qd0, jnp.asarray(cols, q0.dtype))
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1, 2, 3, 4, 5))
-def _rollout(step, dt, steps, block, interpret, use_pallas, q0, qd0):
+def _rollout(step, dt, steps, block, interpret, use_pallas, q0, qd0, cols):
     if not use_pallas:
-        return _loop(step, q0, qd0, steps, dt)
+        return _loop(step, q0, qd0, cols, steps, dt)
     B = q0.shape[0]
     pad = (-B) % block
     if pad:
-        q0, qd0 = (jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]) for x in (q0, qd0))
-    q, qd, J = _pallas(step, q0, qd0, steps, dt, block, interpret)
+        q0, qd0, cols = (jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]) for x in (q0, qd0, cols))
+    q, qd, J = _pallas(step, q0, qd0, cols, steps, dt, block, interpret)
     return q[:B], qd[:B], J[:B]
 
 
-def _rollout_fwd(step, dt, steps, block, interpret, use_pallas, q0, qd0):
-    return _rollout(step, dt, steps, block, interpret, use_pallas, q0, qd0), (q0, qd0)
+def _rollout_fwd(step, dt, steps, block, interpret, use_pallas, q0, qd0, cols):
+    return _rollout(step, dt, steps, block, interpret, use_pallas, q0, qd0, cols), (q0, qd0, cols)
 
 
 def _rollout_bwd(step, dt, steps, block, interpret, use_pallas, res, cot):
-    _, vjp = jax.vjp(lambda a, b: _loop(step, a, b, steps, dt), *res)
+    _, vjp = jax.vjp(lambda a, b, c: _loop(step, a, b, c, steps, dt), *res)
     return vjp(cot)
 
 

@@ -3,6 +3,7 @@ a set point, the chain's friction, semi-implicit Euler), same final state and IS
 rounding in float64, the Pallas kernel run in interpret mode on CPU; its gradient; its
 lowering for a GPU (Triton, checked by exporting for CUDA without one); bad input."""
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 from robjax import fused_rollout as fr
-from robjax import plants
+from robjax import plants, uncertainty
 from robjax.control import PD, PDGains
 from robjax.simulate import simulate
 
@@ -77,6 +78,46 @@ def test_gradient_jit_and_vmap():
                                rtol=1e-12)
 
 
+MONTE_CARLO = uncertainty.Spec((uncertainty.scale("mass", 0.7, 1.3), uncertainty.set_uniform("payload_mass", 0.0, 2.0),
+                                 uncertainty.add("viscous", 0.0, 0.5), uncertainty.scale("coulomb", 0.5, 1.5)))
+
+
+def _monte_carlo_case():
+    """A batch of B planar 2-links (with Coulomb friction) drawn from MONTE_CARLO."""
+    plant, kp, kd, qr, q0, qd0 = _case("planar2")
+    plant = dataclasses.replace(plant, coulomb=jnp.array([[0.2, -0.1], [0.1, -0.2]]))
+    return uncertainty.sample(plant, MONTE_CARLO, jax.random.key(2), B), kp, kd, qr, q0, qd0
+
+
+def test_batched_plant_equals_simulate_per_sample():
+    """A Monte Carlo over link masses, payload and friction (uncertainty.sample): each
+    environment of the kernel and of its loop runs its own plant, as simulate does per
+    sample; the leaves equal over the batch stay constants, the varying ones become
+    per-environment inputs."""
+    batch, kp, kd, qr, q0, qd0 = _monte_carlo_case()
+    fixed, varying, cols = fr._split_plant(batch, B)
+    assert [name for name, _ in varying] == ["mass", "viscous", "coulomb", "payload_mass"]
+    assert cols.shape == (B, 2 + 2 + 4 + 1) and np.ndim(fixed.mass) == 1
+    qr_ = jnp.asarray(qr)
+
+    def one(plant, q, qd):
+        tr = simulate(plant, PD(), PDGains(jnp.asarray(kp), jnp.asarray(kd)), lambda t: (qr_, 0 * qr_, 0 * qr_),
+                      (q, qd), dt=DT, steps=T + 1, integrator="euler")
+        return tr.q[-1], tr.qd[-1], jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
+
+    ref = jax.jit(jax.vmap(one))(batch, q0, qd0)
+    nominal = _reference(jax.tree.map(lambda x: x[0], batch), kp, kd, qr, q0, qd0)
+    assert np.max(np.abs(np.asarray(ref[2]) - np.asarray(nominal[2]))) > 1e-3 * np.max(np.asarray(nominal[2]))
+    for kernel in ("loop", "pallas"):  # the loop under jit (the plant's constants must stay folded)
+        run = functools.partial(fr.pd_setpoint_rollout, batch, kp, kd, qr, dt=DT, steps=T, kernel=kernel, block=4,
+                                interpret=True)
+        got = (jax.jit(run) if kernel == "loop" else run)(q0, qd0)
+        for a, b, what in zip(got, ref, ("q_T", "qd_T", "ISE")):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=f"{kernel} {what}")
+    with pytest.raises(ValueError, match="leading axis of length batch = 5"):
+        fr.pd_setpoint_rollout(batch, kp, kd, qr, q0[:5], dt=DT, steps=T)
+
+
 def test_lowers_for_gpu_with_triton():
     """The kernel's Triton lowering, without a GPU: exporting for CUDA lowers the pallas_call."""
     pytest.importorskip("jax.experimental.pallas.triton")
@@ -84,6 +125,11 @@ def test_lowers_for_gpu_with_triton():
     f = jax.jit(lambda q: fr.pd_setpoint_rollout(plant, kp, kd, qr, q, dt=DT, steps=1000, kernel="pallas"))
     exp = jax.export.export(f, platforms=["cuda"], disabled_checks=[
         jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(jnp.zeros((1024, 2), jnp.float32))
+    assert "__gpu$xla.gpu.triton" in exp.mlir_module()
+    batch, kp, kd, qr, _, _ = _monte_carlo_case()  # with per-environment plant inputs
+    f = jax.jit(lambda q: fr.pd_setpoint_rollout(batch, kp, kd, qr, q, dt=DT, steps=1000, kernel="pallas"))
+    exp = jax.export.export(f, platforms=["cuda"], disabled_checks=[
+        jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(jnp.zeros((B, 2), jnp.float32))
     assert "__gpu$xla.gpu.triton" in exp.mlir_module()
 
 

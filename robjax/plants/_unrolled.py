@@ -56,10 +56,22 @@ from robjax._checks import is_concrete
 _SNAP_ULPS = 8  # cos(pi/2) = 6e-17 (float64), -4e-8 (float32) in a constant plant is a structural zero
 
 
+class PerEnvLeaf:
+    """A plant leaf that varies over a batch of environments, as this module's scalar code
+    reads it: element ``idx`` (:func:`_at`) is one array over the environments, e.g. a kernel
+    block's payload masses (:mod:`robjax.fused_rollout`).  ``shape``: one plant's."""
+
+    def __init__(self, elements: dict, shape: tuple, dtype):
+        self.elements, self.shape, self.dtype, self.ndim = elements, tuple(shape), dtype, len(shape)
+
+    def __getitem__(self, idx):
+        return self.elements[idx if isinstance(idx, tuple) else (idx,)]
+
+
 def _leaf(x):
     """A plant leaf as float64 NumPy when concrete (constant-folded and pruned at trace
-    time), else the tracer."""
-    return np.asarray(x, dtype=np.float64) if is_concrete(x) else x
+    time), else the tracer or :class:`PerEnvLeaf`."""
+    return np.asarray(x, dtype=np.float64) if is_concrete(x) and not isinstance(x, PerEnvLeaf) else x
 
 
 def _at(x, *idx):
@@ -473,7 +485,10 @@ def friction(chain, qd):
     each joint's terms are written out and the zero ones pruned: XLA may not drop tanh(.) * 0
     (IEEE), so a frictionless arm would still pay one tanh per joint and step."""
     n = chain.dof
-    if not all(is_concrete(x) for x in (chain.gear_ratio, chain.viscous, chain.coulomb, chain.coulomb_width)):
+    params = (chain.gear_ratio, chain.viscous, chain.coulomb, chain.coulomb_width)
+    if any(isinstance(x, PerEnvLeaf) for x in params):
+        return _friction_per_env(chain, qd)
+    if not all(is_concrete(x) for x in params):
         f = chain.friction(qd)
         return [f[i] for i in range(n)]
     with jax.ensure_compile_time_eval():  # G^2 f_v, |G| f_c as values even under jit (else traced)
@@ -487,6 +502,22 @@ def friction(chain, qd):
             t = jnp.tanh(qd[i] / float(w))
             f = s.add(f, s.mul(t, s.add(s.constant(float(odd)), s.mul(s.constant(float(even)), t))))
         out.append(f)
+    return out
+
+
+def _friction_per_env(chain, qd):
+    """:func:`friction` with some of its parameters :class:`PerEnvLeaf`: per joint
+    G^2 B qd + tanh(qd / w) ((Fc+ - Fc-) / 2 + (Fc+ + Fc-) / 2 tanh(qd / w)), Fc = |G| Tc."""
+    G, B, Tc, w = (_leaf(x) for x in (chain.gear_ratio, chain.viscous, chain.coulomb, chain.coulomb_width))
+    w = s.constant(_at(w))
+    out = []
+    for i in range(chain.dof):
+        g = s.constant(_at(G, i))
+        ag = abs(g)
+        fp, fm = s.mul(ag, s.constant(_at(Tc, i, 0))), s.mul(ag, s.constant(_at(Tc, i, 1)))
+        t = jnp.tanh(qd[i] / w)
+        odd, even = s.mul(0.5, s.sub(fp, fm)), s.mul(0.5, s.add(fp, fm))
+        out.append(s.add(s.mul(s.mul(s.mul(g, g), s.constant(_at(B, i))), qd[i]), s.mul(t, s.add(odd, s.mul(even, t)))))
     return out
 
 
