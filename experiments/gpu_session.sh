@@ -34,12 +34,15 @@
 #   bash experiments/gpu_session.sh OUT_DIR loops      plain simulate's cost per GPU time step at the MJX batch,
 #                                                      as shipped and with CUDA-graph while loops
 #                                                      (experiments/gpu_loop_overhead.py), then pindof (~450 s)
+#   bash experiments/gpu_session.sh OUT_DIR montecarlo the whole-horizon kernel with per-environment plants
+#                                                      against MJX, the gradients at GPU barriers from 4 joints,
+#                                                      then the GPU tests not yet run on a card (~450 s)
 #   bash experiments/gpu_session.sh OUT_DIR install    the wheels and the checks only
 set -u
 OUT=${1:?usage: gpu_session.sh OUT_DIR [followup]}
 MODE=${2:-all}
 case "$MODE" in  # an unknown mode must not fall through to the ~420 s "all"
-  all|followup|fused|gradients|gradients_short|refresh|minimal|batchprobe|compact|pinab|pindof|loops|verify|install) ;;
+  all|followup|fused|gradients|gradients_short|refresh|minimal|batchprobe|compact|pinab|pindof|loops|montecarlo|verify|install) ;;
   *) echo "gpu_session.sh: unknown mode '$MODE'" >&2; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
@@ -70,6 +73,13 @@ elif [ "$MODE" = pindof ] || [ "$MODE" = loops ]; then
     tests/test_fused_rollout.py::test_gradient_jit_and_vmap "tests/test_fast_paths.py::test_gradients_match_reference[rx60]" \
     tests/test_fast_paths.py::test_forward_dynamics_second_derivatives_match_reference \
     tests/test_fast_paths.py::test_vmap_over_plants_and_float32 "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode"
+elif [ "$MODE" = montecarlo ]; then
+  timeout 140 python3 -m robjax.bench --sections mjx,fused --budget-s 120 --out "$OUT" --tag gpu7_fused
+  timeout 150 python3 -m robjax.bench --sections gradients --budget-s 130 --out "$OUT" --tag gpu7_gradients
+  pytest_named 150 tests/test_fused_rollout.py::test_batched_plant_equals_simulate_per_sample \
+    "tests/test_fast_paths.py::test_gradients_match_reference[rx60]" tests/test_fast_paths.py::test_vmap_over_plants_and_float32 \
+    "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode" \
+    tests/test_fast_paths.py::test_forward_dynamics_second_derivatives_match_reference
 elif [ "$MODE" = pinab ]; then
   timeout 400 python3 experiments/gpu_pin_ab.py "$OUT" 2>&1 | grep -v -i warn | tee "$OUT/gpu_pin_ab.txt"
 elif [ "$MODE" = minimal ]; then
