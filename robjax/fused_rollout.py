@@ -15,9 +15,12 @@ same scalar code as the fast path) and semi-implicit Euler,
 
     qd_{k+1} = qd_k + h M^-1 (tau_k - n(q_k, qd_k)),   q_{k+1} = q_k + h qd_{k+1},
 
-with the integrated squared error ISE = h sum_k |q_r - q_k|^2 (k = 0 .. T-1).  Plant,
-gains and reference are constants folded into the kernel (concrete values, as the fast path
-closes over them); the initial states are the batch.  No trajectory is recorded and no
+with the integrated squared error ISE = h sum_k |q_r - q_k|^2 (k = 0 .. T-1).  Gains and
+reference are constants folded into the kernel (concrete values, as the fast path closes
+over them); the initial states are the batch, and so may the plant be: a batched plant
+(:func:`robjax.uncertainty.sample`) gives each environment its own masses, payload or
+friction, read per environment beside its state, while the leaves equal over the batch stay
+constants (zeros pruned).  No trajectory is recorded and no
 divergence guard is applied: it is the Monte Carlo throughput path, checked against
 ``simulate`` in the tests (tests/test_fused_rollout.py).
 
