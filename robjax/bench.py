@@ -58,7 +58,7 @@ def config(quick: bool, platform_name: str) -> dict:
             mujoco_samples=2, rollout_batch=16, grad_batch=16, grad_steps=20,
             memory_horizons=[20], checkpoint_every=10, compile_steps=20, compile_plain=False,
             hand_batches=[16], hand_steps=20, extra=[], profile_batches=[16],
-            fused_cases=[("planar2", "float32", 16, 20), ("planar2", "float32", 16, 20, "monte_carlo")],
+            fused_cases=[("planar2", "float32", 16, 20), ("planar2", "float32", 16, 20, "monte_carlo", "CT")],
             unroll_cases=[("planar2", 16, 20, (1, 4))],
         )
     gpu = platform_name != "cpu"
@@ -84,10 +84,11 @@ def config(quick: bool, platform_name: str) -> dict:
         fused_cases=([("planar2", "float32", 1024, 1000), ("planar2", "float32", 1 << 20, 1000),
                       ("planar2", "float32", 16384, 200), ("puma560", "float32", 16384, 200)]
                      + [(r, "float64", B, 200) for r in ("planar2", "puma560") for B in (1024, 16384)]
-                     + [(r, "float64", 16384, 200, "monte_carlo") for r in ("planar2", "puma560")]) if gpu else
+                     + [(r, "float64", 16384, 200, "monte_carlo") for r in ("planar2", "puma560")]
+                     + [("puma560", dt, 16384, 200, "monte_carlo", "CT") for dt in ("float32", "float64")]) if gpu else
                     [("planar2", "float32", 16, 200), ("planar2", "float32", 1024, 1000), ("planar2", "float32", 4096, 200),
                      ("puma560", "float32", 4096, 200)] + [(r, "float64", B, 200) for r in ("planar2", "puma560") for B in (16, 256)]
-                    + [("puma560", "float64", 256, 200, "monte_carlo")],
+                    + [("puma560", "float64", 256, 200, "monte_carlo"), ("puma560", "float64", 256, 200, "monte_carlo", "CT")],
         # kernels per step and launch cost; scan unrolling (XLA may fuse across unrolled steps)
         profile_batches=[1, 1024] if gpu else [16],
         unroll_cases=[("hand", 1024, 1000, (1, 10, 50)), ("planar2", 1024, 1000, (1, 10, 50)),
@@ -423,31 +424,48 @@ def monte_carlo_spec():
     return u.Spec((u.scale("mass", 0.8, 1.2), u.set_uniform("payload_mass", 0.0, 2.0), u.scale("viscous", 0.5, 1.5)))
 
 
-def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal"):
-    """:func:`robjax.fused_rollout.pd_setpoint_rollout` (the whole-horizon kernel on a GPU,
-    its plain loop elsewhere) on the bench's closed loop: PD to the set point, Euler, dt;
-    ``plants="monte_carlo"``: each environment its own plant (:func:`monte_carlo_spec`)."""
+def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_name="PD"):
+    """:func:`robjax.fused_rollout.setpoint_rollout` (the whole-horizon kernel on a GPU, its
+    plain loop elsewhere) on the bench's closed loop: ``law_name`` (PD, or computed torque
+    "CT" with the nominal plant as its model; kp = 100, kd = 20) to the set point, Euler, dt;
+    ``plants="monte_carlo"``: each environment its own plant (:func:`monte_carlo_spec`),
+    then also ``simulate`` on the same plants and law (vmapped), timed in alternation."""
     import jax
     import jax.numpy as jnp
 
     from robjax import fused_rollout, uncertainty
+    from robjax.control import PD, ComputedTorque, PDGains
+    from robjax.simulate import DEFAULT_STATE_BOUND, simulate
 
     dtype = jnp.dtype(dtype_name)
     nominal = _robot(robot, dtype)
     n = nominal.dof
     plant = nominal if plants == "nominal" else uncertainty.sample(nominal, monte_carlo_spec(), jax.random.key(7), B)
-    qr, _ = _setpoint(n, dtype)
+    law = {"PD": PD(), "CT": ComputedTorque(nominal)}[law_name]
+    gains = PDGains(np.full(n, 100.0), np.full(n, 20.0))
+    qr, ref = _setpoint(n, dtype)
     kernel = "pallas" if jax.default_backend() == "gpu" else "loop"
 
     def ise(kind):
-        return jax.jit(lambda q0: fused_rollout.pd_setpoint_rollout(
-            plant, np.full(n, 100.0), np.full(n, 20.0), np.asarray(qr), q0, dt=DT, steps=steps, kernel=kind)[2])
+        return jax.jit(lambda q0: fused_rollout.setpoint_rollout(
+            plant, law, gains, np.asarray(qr), q0, dt=DT, steps=steps, kernel=kind)[2])
 
     q0 = _q0(B, n, dtype)
     f = ise(kernel)
-    best, first = _timeit(f, q0, repeats=repeats)
-    out = dict(robot=robot, dtype=dtype_name, batch=B, steps=steps, kernel=kernel, plants=plants,
-               env_steps_per_s=B * steps / best, run_s=best, first_call_s=first)
+    out = dict(robot=robot, dtype=dtype_name, batch=B, steps=steps, kernel=kernel, plants=plants, law=law_name)
+    if plants == "monte_carlo":
+        g = PDGains(jnp.asarray(gains.kp, dtype), jnp.asarray(gains.kd, dtype))
+
+        def one(p, q):
+            return simulate(p, law, g, ref, (q, jnp.zeros(n, dtype)), dt=DT, steps=steps, integrator="euler",
+                            state_bound=DEFAULT_STATE_BOUND).q[-1]
+
+        (best, first), (sim_best, _) = _timeit_alternating(
+            [(f, (q0,)), (jax.jit(lambda q: jax.vmap(one)(plant, q)), (q0,))], repeats=repeats)
+        out["simulate_env_steps_per_s"] = B * steps / sim_best
+    else:
+        best, first = _timeit(f, q0, repeats=repeats)
+    out.update(env_steps_per_s=B * steps / best, run_s=best, first_call_s=first)
     if kernel == "pallas" and B <= 16384:  # the kernel's numbers against the same step as a plain XLA loop
         a, b = np.asarray(f(q0), np.float64), np.asarray(ise("loop")(q0), np.float64)
         out["max_rel_diff_vs_loop"] = float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-30)))
@@ -816,8 +834,14 @@ def ratios(res: dict) -> list[dict]:
     gpu = res["env"]["platform"] != "cpu"
     for f in res.get("fused", []):
         mc = f.get("plants", "nominal") == "monte_carlo"
-        tag = f"whole-horizon kernel ({f['kernel']}) {f['robot']} {f['dtype']}" + (
-            ", Monte Carlo (per-sample masses, payload, friction) against MJX's nominal plant" if mc else "")
+        law = f.get("law", "PD")
+        tag = f"whole-horizon kernel ({f['kernel']}) {f['robot']} {f['dtype']}" + (" computed torque" if law == "CT" else "")
+        if mc:
+            add(f"{tag}, Monte Carlo (per-sample masses, payload, friction) / simulate on the same plants, B={f['batch']}",
+                f["env_steps_per_s"] / f["simulate_env_steps_per_s"], None)
+            tag += ", Monte Carlo, against MJX's nominal plant"
+        if law != "PD":
+            continue
         if f["robot"] == "planar2" and f["dtype"] == "float32" and not mc:
             h = _find(H, batch=f["batch"], steps=f["steps"])
             if h:
@@ -888,15 +912,17 @@ def markdown(res: dict) -> str:
               "| --- | --- | ---: | ---: | ---: | ---: |"]
     for r in res["mjx"]:
         lines.append(f"| {r['robot']} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['env_steps_per_s']:.3g} | {r['first_call_s']:.2f} |")
-    lines += ["", "## Whole-horizon kernel (robjax.fused_rollout, PD set point)", "",
+    lines += ["", "## Whole-horizon kernel (robjax.fused_rollout, set point)", "",
               "Plants: `nominal` (one plant) or `monte_carlo` (each environment its own: link masses x U(0.8, 1.2), "
               "payload U(0, 2) kg, viscous friction x U(0.5, 1.5); `bench.monte_carlo_spec`).", "",
-              "| robot | dtype | batch | steps | kernel | plants | env-steps/s | run s | first call s | ISE vs plain loop (max rel) |",
-              "| --- | --- | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: |"]
+              "| robot | law | dtype | batch | steps | kernel | plants | env-steps/s | simulate, same plants | run s | first call s | ISE vs plain loop (max rel) |",
+              "| --- | --- | --- | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: |"]
     for r in res.get("fused", []):
         diff = r.get("max_rel_diff_vs_loop")
-        lines.append(f"| {r['robot']} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['kernel']} | {r.get('plants', 'nominal')} | "
-                     f"{r['env_steps_per_s']:.3g} | {r['run_s']:.3g} | {r['first_call_s']:.2f} | "
+        sim = r.get("simulate_env_steps_per_s")
+        lines.append(f"| {r['robot']} | {r.get('law', 'PD')} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['kernel']} | "
+                     f"{r.get('plants', 'nominal')} | {r['env_steps_per_s']:.3g} | {'' if sim is None else f'{sim:.3g}'} | "
+                     f"{r['run_s']:.3g} | {r['first_call_s']:.2f} | "
                      f"{'' if diff is None else f'{diff:.1e}'} |")
     lines += ["", "## Baselines", "", "| baseline | env-steps/s |", "| --- | ---: |"]
     for k, v in res["baselines"].items():
@@ -1193,12 +1219,14 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
         save(res)
     if "fused" in sections:
         for robot, dt, B, T, *mc in cfg["fused_cases"]:
-            kind = mc[0] if mc else "nominal"
-            r = attempt(f"fused {robot} {dt} {B} T={T} {kind}", lambda: measure_fused(robot, dt, B, T, cfg["repeats"], kind))
+            kind, law = (mc + ["nominal", "PD"][len(mc):])[:2]
+            r = attempt(f"fused {robot} {law} {dt} {B} T={T} {kind}",
+                        lambda: measure_fused(robot, dt, B, T, cfg["repeats"], kind, law))
             if r:
                 res["fused"].append(r)
-                log(f"fused ({r['kernel']}, {kind}) {robot} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g} env-steps/s "
-                    f"(first {r['first_call_s']:.2f} s)")
+                sim = f", simulate {r['simulate_env_steps_per_s']:.3g}" if "simulate_env_steps_per_s" in r else ""
+                log(f"fused ({r['kernel']}, {kind}) {robot} {law} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g} env-steps/s"
+                    f"{sim} (first {r['first_call_s']:.2f} s)")
         save(res)
     if "reference" in sections:
         for robot, law, dt, B in cfg["reference_cases"]:

@@ -40,24 +40,62 @@ import numpy as np
 from robjax import _ldlt
 from robjax import _scalar as s
 from robjax._checks import is_concrete
+from robjax.control import PD, ComputedTorque, PDGains, PDGravity
 from robjax.plants import _unrolled
 from robjax.plants.chain import SerialChain
 
 KERNELS = ("auto", "pallas", "loop")
 
 
-def _constants(plant, kp, kd, q_ref):
-    """The gains and reference as Python floats (ValueError naming a traced or bad one)."""
-    n = plant.dof
-    out = []
-    for name, v in (("kp", kp), ("kd", kd), ("q_ref", q_ref)):
-        if not is_concrete(v):
-            raise ValueError(f"{name} must be concrete (folded into the kernel), got a tracer")
-        a = np.broadcast_to(np.asarray(v, np.float64), (n,))
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{name} must be finite, got {a}")
-        out.append([float(x) for x in a])
-    return out
+def _gain_rows(name, v, n):
+    """A scalar, per-joint (n,) or full (n, n) gain as n rows of n Python floats (ValueError
+    naming a traced, misshapen or non-finite one)."""
+    if not is_concrete(v):
+        raise ValueError(f"{name} must be concrete (folded into the kernel), got a tracer")
+    a = np.asarray(v, np.float64)
+    if a.ndim == 2 and a.shape != (n, n) or a.ndim > 2 or a.ndim == 1 and a.shape != (n,):
+        raise ValueError(f"{name} must be a scalar, ({n},) or ({n}, {n}), got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {a}")
+    K = a if a.ndim == 2 else np.diag(np.broadcast_to(a, (n,)))
+    return [[float(x) for x in row] for row in K]
+
+
+def _reference_constants(q_ref, n):
+    if not is_concrete(q_ref):
+        raise ValueError("q_ref must be concrete (folded into the kernel), got a tracer")
+    a = np.asarray(q_ref, np.float64)
+    if a.ndim > 1 or a.ndim == 1 and a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"q_ref must be a finite scalar or ({n},) set point, got {a}")
+    return [float(x) for x in np.broadcast_to(a, (n,))]
+
+
+def _law_torque(law, n, pin_trig):
+    """(q, qd, K_P e - K_D qd) -> tau as scalars, for the law's model-based part: PD adds
+    nothing; PD + gravity tau = g^(q) + (K_P e - K_D qd); computed torque
+    tau = M^(q) (K_P e - K_D qd) + n^(q, qd) (the model's inverse dynamics, friction
+    included), as :mod:`robjax.control.centralized` with a set point (q_r' = q_r'' = 0)."""
+    if type(law) is PD:
+        return lambda q, qd, v: v
+    if not isinstance(law, (PDGravity, ComputedTorque)):
+        raise ValueError(f"law must be PD(), PDGravity(model) or ComputedTorque(model), got {type(law).__name__}")
+    model = law.model
+    if not isinstance(model, SerialChain) or model.dof != n or np.ndim(model.mass) != 1:
+        raise ValueError(f"law.model must be one robjax.plants.SerialChain of {n} joints (the controller's "
+                         f"nominal model), got {type(model).__name__}")
+    if not all(is_concrete(x) for x in jax.tree.leaves(model)):
+        raise ValueError("law.model: every leaf must be concrete (folded into the kernel)")
+    links, a0 = _unrolled.link_data(model)
+    zero = [0.0] * n
+
+    def tau(q, qd, v):
+        kin = _unrolled.kinematics(links, q, pin=pin_trig)
+        if isinstance(law, PDGravity):
+            return [s.add(g, x) for g, x in zip(_unrolled.rnea(links, a0, kin, zero, zero), v)]
+        f = _unrolled.friction(model, qd)
+        return [s.add(t, x) for t, x in zip(_unrolled.rnea(links, a0, kin, qd, v), f)]
+
+    return tau
 
 
 def _split_plant(plant, B):
@@ -97,22 +135,27 @@ def _with_columns(plant, varying, cols):
     return dataclasses.replace(plant, **leaves)
 
 
-def _step_fn(plant, varying, kp, kd, q_ref, dt, pin_trig=True):
+def _step_fn(plant, varying, law, kp, kd, q_ref, dt, pin_trig=True):
     """(q list, qd list, plant columns) -> (q list, qd list, |q_r - q|^2): one period on
     scalars (arrays of any one shape: a kernel block or the whole batch); the plant's
     varying leaves (``varying``, :func:`_split_plant`) are read from the columns, the rest are
-    constants; ``pin_trig``: the joint trig's pins
+    constants; ``law``: :func:`_law_torque`'s; ``pin_trig``: the joint trig's pins
     (:func:`robjax.plants._unrolled.joint_trig`; off for a Pallas kernel: on a GPU they are
     optimisation barriers, which a kernel cannot lower)."""
-    kp, kd, qr = _constants(plant, kp, kd, q_ref)
     n = plant.dof
+    KP, KD = _gain_rows("kp", kp, n), _gain_rows("kd", kd, n)
+    qr = _reference_constants(q_ref, n)
+    law_tau = _law_torque(law, n, pin_trig)
     fixed = None if varying else _unrolled.link_data(plant)
+
+    def gain(K, x):
+        return [s.add(*(s.mul(k, xj) for k, xj in zip(row, x))) for row in K]
 
     def step(q, qd, cols):
         p = _with_columns(plant, varying, cols)
         links, a0 = fixed or _unrolled.link_data(p)
         err = [s.sub(qr[i], q[i]) for i in range(n)]
-        tau = [s.sub(s.mul(kp[i], err[i]), s.mul(kd[i], qd[i])) for i in range(n)]
+        tau = law_tau(q, qd, [s.sub(a, b) for a, b in zip(gain(KP, err), gain(KD, qd))])
         kin = _unrolled.kinematics(links, q, pin=pin_trig)
         M = _unrolled.crba(links, kin)
         nb = _unrolled.rnea(links, a0, kin, qd, [0.0] * n)
@@ -180,12 +223,16 @@ def _loop(step, q0, qd0, cols, steps, dt):
     return jnp.stack(q, 1), jnp.stack(qd, 1), J
 
 
-def pd_setpoint_rollout(plant, kp, kd, q_ref, q0, qd0=None, *, dt: float, steps: int,
-                        kernel: str = "auto", block: int = 128, interpret: bool = False):
-    """(q_T (B, n), qd_T (B, n), ISE (B,)) of PD set-point regulation from a batch of initial
-    states (module docstring).  ``plant``: one chain for every environment, or a batched
-    one (every leaf with a leading axis of length B, as :func:`robjax.uncertainty.sample`
-    returns), a Monte Carlo over payloads, masses or friction: its leaves equal over the
+def setpoint_rollout(plant, law, gains, q_ref, q0, qd0=None, *, dt: float, steps: int,
+                     kernel: str = "auto", block: int = 128, interpret: bool = False):
+    """(q_T (B, n), qd_T (B, n), ISE (B,)) of set-point regulation to ``q_ref`` from a batch
+    of initial states under ``law`` (module docstring): ``PD()``, ``PDGravity(model)`` or
+    ``ComputedTorque(model)`` of :mod:`robjax.control`, with ``gains`` a ``PDGains`` (kp, kd:
+    scalars, per-joint or full matrices) and ``model`` the controller's nominal chain.
+
+    ``plant``: one chain for every environment, or a batched one (every leaf with a leading
+    axis of length B, as :func:`robjax.uncertainty.sample` returns), a Monte Carlo over
+    payloads, masses or friction against the law's fixed model: its leaves equal over the
     batch are folded in as constants, each element of the others is read per environment
     (one more kernel input).  ``kernel``: "pallas" (one GPU kernel for the whole horizon;
     ``interpret=True`` runs it on any backend, slowly, to check it), "loop" (the same step
@@ -201,6 +248,8 @@ def pd_setpoint_rollout(plant, kp, kd, q_ref, q0, qd0=None, *, dt: float, steps:
         raise ValueError(f"block must be a positive power of two, got {block!r}")
     if not isinstance(plant, SerialChain):
         raise ValueError(f"plant must be a robjax.plants.SerialChain, got {type(plant).__name__}")
+    if not isinstance(gains, PDGains):
+        raise ValueError(f"gains must be a robjax.control.PDGains, got {type(gains).__name__}")
     q0 = jnp.asarray(q0)
     if q0.ndim != 2 or q0.shape[1] != plant.dof:
         raise ValueError(f"q0 must have shape (batch, {plant.dof}), got {q0.shape}")
@@ -211,8 +260,15 @@ def pd_setpoint_rollout(plant, kp, kd, q_ref, q0, qd0=None, *, dt: float, steps:
         raise ValueError("plant: every leaf must be concrete (the kernel folds the plant in as constants)")
     plant, varying, cols = _split_plant(plant, q0.shape[0])
     use_pallas = kernel == "pallas" or (kernel == "auto" and jax.default_backend() == "gpu")
-    step = _step_fn(plant, varying, kp, kd, q_ref, float(dt), pin_trig=not use_pallas)
+    step = _step_fn(plant, varying, law, gains.kp, gains.kd, q_ref, float(dt), pin_trig=not use_pallas)
     return _rollout(step, float(dt), steps, block, interpret, use_pallas, q0, qd0, jnp.asarray(cols, q0.dtype))
+
+
+def pd_setpoint_rollout(plant, kp, kd, q_ref, q0, qd0=None, *, dt: float, steps: int,
+                        kernel: str = "auto", block: int = 128, interpret: bool = False):
+    """:func:`setpoint_rollout` under independent-joint PD, tau = K_P (q_r - q) - K_D qd."""
+    return setpoint_rollout(plant, PD(), PDGains(kp, kd), q_ref, q0, qd0, dt=dt, steps=steps, kernel=kernel,
+                            block=block, interpret=interpret)
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1, 2, 3, 4, 5))

@@ -359,7 +359,7 @@ def sample(plant, spec: Spec, key, n: int):
             new = v + x
         else:
             new = jnp.broadcast_to(x, v.shape).astype(dtype)
-        batch[p.field] = _valid(p.field, new, nominal[p.field])
+        batch[p.field] = _valid(p.field, new, nominal[p.field]).astype(dtype)  # a float32 plant stays float32
         for other in p.also:
             w = batch[other]
             xs = x.reshape(n) if p.shared else x
@@ -367,7 +367,7 @@ def sample(plant, spec: Spec, key, n: int):
                 raise ValueError(f"{p.field}: also={other!r} needs a leaf whose leading shape is "
                                  f"{v.shape[1:]}, got {w.shape[1:]}")
             xs = xs.reshape(xs.shape + (1,) * (w.ndim - xs.ndim))
-            batch[other] = _valid(other, w * xs, nominal[other])
+            batch[other] = _valid(other, w * xs, nominal[other]).astype(w.dtype)
     return dataclasses.replace(plant, **batch)
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from robjax import fused_rollout as fr
 from robjax import plants, uncertainty
-from robjax.control import PD, PDGains
+from robjax.control import PD, ComputedTorque, PDGains, PDGravity
 from robjax.simulate import simulate
 
 DT, T, B = 1e-3, 30, 8
@@ -118,6 +118,46 @@ def test_batched_plant_equals_simulate_per_sample():
         fr.pd_setpoint_rollout(batch, kp, kd, qr, q0[:5], dt=DT, steps=T)
 
 
+@pytest.mark.parametrize("law_name", ["PDGravity", "ComputedTorque"])
+def test_model_based_laws_against_a_fixed_model_equal_simulate(law_name):
+    """PD + gravity and computed torque (full-matrix K_P) with the nominal model, on the
+    Monte Carlo batch of true plants: each environment equals simulate with the same law."""
+    batch, kp, kd, qr, q0, qd0 = _monte_carlo_case()
+    model = jax.tree.map(lambda x: x[0], batch)  # one draw as the controller's model
+    law = {"PDGravity": PDGravity, "ComputedTorque": ComputedTorque}[law_name](model)
+    gains = PDGains(np.diag(kp) + 5.0 * np.eye(2)[::-1], kd) if law_name == "ComputedTorque" else PDGains(kp, kd)
+    qr_ = jnp.asarray(qr)
+
+    def one(plant, q, qd):
+        tr = simulate(plant, law, PDGains(jnp.asarray(gains.kp), jnp.asarray(gains.kd)),
+                      lambda t: (qr_, 0 * qr_, 0 * qr_), (q, qd), dt=DT, steps=T + 1, integrator="euler")
+        return tr.q[-1], tr.qd[-1], jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
+
+    ref = jax.jit(jax.vmap(one))(batch, q0, qd0)
+    for kernel in ("loop", "pallas"):
+        got = fr.setpoint_rollout(batch, law, gains, qr, q0, qd0, dt=DT, steps=T, kernel=kernel, block=4,
+                                  interpret=True)
+        for a, b, what in zip(got, ref, ("q_T", "qd_T", "ISE")):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=f"{law_name} {kernel} {what}")
+
+
+def test_computed_torque_with_the_exact_model_is_the_linear_error_recursion():
+    """Computed torque whose model is the plant makes q'' = K_P e - K_D q' exactly, so the
+    semi-implicit Euler rollout is the linear recursion qd+ = qd + h (K_P e - K_D qd),
+    q+ = q + h qd+ (rx60 paper eq. 21, taghirad's IDC), here computed in NumPy."""
+    plant, kp, kd, qr, q0, qd0 = _case("puma560")
+    got = fr.setpoint_rollout(plant, ComputedTorque(plant), PDGains(kp, kd), qr, q0, qd0, dt=DT, steps=T,
+                              kernel="loop")
+    q, qd, J = np.asarray(q0, np.float64), np.asarray(qd0, np.float64), 0.0
+    for _ in range(T):
+        e = qr - q
+        J = J + DT * np.sum(e ** 2, axis=1)
+        qd = qd + DT * (kp * e - kd * qd)
+        q = q + DT * qd
+    for a, b in zip(got, (q, qd, J)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-11)
+
+
 def test_lowers_for_gpu_with_triton():
     """The kernel's Triton lowering, without a GPU: exporting for CUDA lowers the pallas_call."""
     pytest.importorskip("jax.experimental.pallas.triton")
@@ -166,3 +206,13 @@ def test_bad_input_names_the_argument():
         jax.jit(lambda m: fr.pd_setpoint_rollout(dataclasses.replace(plant, mass=m), kp, kd, qr, q0, **kw))(plant.mass)
     with pytest.raises(ValueError, match="plant"):
         fr.pd_setpoint_rollout(plants.single_joint(), kp[:1], kd[:1], qr[:1], q0[:, :1], **kw)
+    with pytest.raises(ValueError, match=r"kp must be a scalar, \(2,\) or \(2, 2\)"):
+        fr.pd_setpoint_rollout(plant, np.ones(3), kd, qr, q0, **kw)
+    with pytest.raises(ValueError, match="q_ref"):
+        fr.pd_setpoint_rollout(plant, kp, kd, np.ones(3), q0, **kw)
+    with pytest.raises(ValueError, match="law must be"):
+        fr.setpoint_rollout(plant, PDGains(kp, kd), PDGains(kp, kd), qr, q0, **kw)
+    with pytest.raises(ValueError, match="law.model"):
+        fr.setpoint_rollout(plant, ComputedTorque(plants.puma560()), PDGains(kp, kd), qr, q0, **kw)
+    with pytest.raises(ValueError, match="gains"):
+        fr.setpoint_rollout(plant, PD(), (kp, kd), qr, q0, **kw)

@@ -42,6 +42,14 @@ def test_deterministic_for_a_key_and_shapes():
                                rtol=1e-14)
 
 
+def test_a_float32_plant_samples_float32_leaves():
+    """Every sampled leaf keeps the plant's dtype (a float64 draw made a float32 plant's
+    masses float64, and a float32 rollout's scan carry then changed type)."""
+    p = jax.tree.map(lambda x: x.astype(jnp.float32), _plant())
+    for name in U.valid_fields(p):
+        assert getattr(U.sample(p, SPEC, KEY, 4), name).dtype == jnp.float32, name
+
+
 def test_bounds_and_means():
     p = _plant()
     n = 20000
