@@ -77,6 +77,7 @@ elif [ "$MODE" = montecarlo ]; then
   timeout 140 python3 -m robjax.bench --sections mjx,fused --budget-s 120 --out "$OUT" --tag gpu7_fused
   timeout 150 python3 -m robjax.bench --sections gradients --budget-s 130 --out "$OUT" --tag gpu7_gradients
   pytest_named 150 tests/test_fused_rollout.py::test_batched_plant_equals_simulate_per_sample \
+    tests/test_fused_rollout.py::test_model_based_laws_against_a_fixed_model_equal_simulate \
     "tests/test_fast_paths.py::test_gradients_match_reference[rx60]" tests/test_fast_paths.py::test_vmap_over_plants_and_float32 \
     "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode" \
     tests/test_fast_paths.py::test_forward_dynamics_second_derivatives_match_reference

@@ -177,11 +177,12 @@ def test_puma_kernel_lowers_for_gpu_without_the_barriers(monkeypatch):
     """On a GPU the joint trig's pins are optimisation barriers (_unrolled.materialize), which
     Pallas's Triton lowering does not implement: the kernel's step leaves them out
     (``_step_fn(pin_trig=False)``), and the Puma 560's kernel exports for CUDA with the
-    backend reporting a GPU; the plain loop keeps them."""
+    backend reporting a GPU (under computed torque); the plain loop keeps them."""
     pytest.importorskip("jax.experimental.pallas.triton")
     plant, kp, kd, qr, q0, _ = _case("puma560")
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    f = jax.jit(lambda q: fr.pd_setpoint_rollout(plant, kp, kd, qr, q, dt=DT, steps=10, kernel="pallas"))
+    law = ComputedTorque(plant)  # its model's kinematics unpinned in the kernel too
+    f = jax.jit(lambda q: fr.setpoint_rollout(plant, law, PDGains(kp, kd), qr, q, dt=DT, steps=10, kernel="pallas"))
     exp = jax.export.export(f, platforms=["cuda"], disabled_checks=[
         jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(jnp.zeros((256, plant.dof), jnp.float32))
     assert "__gpu$xla.gpu.triton" in exp.mlir_module()
