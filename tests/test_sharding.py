@@ -132,3 +132,38 @@ def test_bad_arguments_are_named():
         sharding.pad_samples(dict(a=jnp.ones(3), b=jnp.ones(4)), 2)
     with pytest.raises(ValueError, match="reduce"):
         sharding.value_and_grad_over_samples(lambda t, s: t * s, jnp.ones(()), jnp.ones(4), reduce="median")
+
+
+def test_leaves_equal_in_every_sample_are_folded_in_as_constants():
+    """uncertainty.sample broadcasts the whole nominal plant; fold_constant_leaves batches only
+    the perturbed leaves (mass, payload) and closes over the rest as NumPy constants, so the
+    dynamics fold them (no cos/sin of a DH twist at run time), with the same per-sample
+    values as vmap over the whole batch.  Under jit (tracer leaves) nothing is folded, and a
+    batch of identical samples keeps one leaf batched."""
+    import jax
+
+    from robjax import dynamics, plants, uncertainty
+
+    spec = uncertainty.Spec((uncertainty.scale("mass", 0.7, 1.3), uncertainty.set_uniform("payload_mass", 0.0, 2.0)))
+    batch = uncertainty.sample(plants.rx60(), spec, jax.random.key(0), 6)
+    q = jnp.linspace(-1.0, 1.0, 3)
+
+    def qdd(p):
+        return dynamics.forward_dynamics(p, q, 0.5 * q, jnp.ones(3))
+
+    folded, varying = sharding.fold_constant_leaves(qdd, batch)
+    assert len(varying) == 2 and {v.shape for v in varying} == {(6, 3), (6,)}
+    np.testing.assert_allclose(jax.vmap(folded)(varying), jax.vmap(qdd)(batch), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(sharding.map_samples(qdd, batch, devices=1), jax.vmap(qdd)(batch), rtol=1e-12)
+    count = lambda f, b: sum(str(jax.make_jaxpr(jax.vmap(f))(b)).count(op) for op in (" cos ", " sin "))  # noqa: E731
+    assert count(folded, varying) < count(qdd, batch)
+    seen = []
+
+    def inside(b):
+        seen.append(len(sharding.fold_constant_leaves(qdd, b)[1]))
+        return 0.0
+
+    jax.jit(inside)(batch)
+    assert seen == [len(jax.tree.leaves(batch))]
+    same = jax.tree.map(lambda x: jnp.broadcast_to(x[:1], x.shape), batch)
+    assert len(sharding.fold_constant_leaves(qdd, same)[1]) == 1
