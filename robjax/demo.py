@@ -93,7 +93,7 @@ def main(argv=None) -> dict:
         return metrics.ise(tr.t, tr.q_ref - tr.q)
 
     t0 = time.perf_counter()
-    ises = jax.jit(jax.vmap(ise_of, in_axes=(0, None)))(batch, gains)
+    ises = jax.jit(lambda g: uncertainty.vmap_samples(lambda p: ise_of(p, g), batch))(gains)  # unperturbed leaves folded
     cvar = float(metrics.cvar(ises, 0.9))  # mean of the worst 10 %
     ises = np.asarray(ises)
     print(f"\n3. {args.samples} Monte Carlo plants (mass x U(0.7,1.3), payload U(0,2) kg): "

@@ -32,6 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from robjax.uncertainty import fold_constant_leaves
+
 AXIS = "samples"
 
 
@@ -131,46 +133,11 @@ def _reduce(values, mask, reduce, alpha):
     return _REDUCE[reduce](values, mask)
 
 
-FOLD_MAX_ELEMENTS = 4096
-"""Per-sample size up to which a leaf equal in every sample is folded in as a constant
-(:func:`fold_constant_leaves`); larger ones stay batched (a constant of that size would
-bloat the compiled program)."""
-
-
-def fold_constant_leaves(fn, batch):
-    """(fn', varying): ``fn'(varying_sample) == fn(sample)``, with every concrete leaf of
-    ``batch`` that is equal in all samples closed over as a constant (its first sample, as
-    NumPy) instead of batched.  ``uncertainty.sample`` broadcasts every leaf of the nominal
-    plant; vmapped as they are, the dynamics see all of them traced and lose the constant
-    folding and zero pruning of the unrolled fast path (``vmap(simulate)`` over a Monte
-    Carlo of masses and payload, float64, 256 samples, 2 CPU cores: RX-60 123 -> 15 ms,
-    Puma 560 219 -> 46 ms, results equal to 1e-16).  At least one leaf stays batched."""
-    leaves, treedef = jax.tree.flatten(batch)
-    constant = {}
-    for i, x in enumerate(leaves):
-        if np.ndim(x) < 1 or isinstance(x, jax.core.Tracer) or np.size(x) > FOLD_MAX_ELEMENTS * np.shape(x)[0]:
-            continue
-        h = np.asarray(x)
-        if h.shape[0] > 0 and np.array_equal(h, np.broadcast_to(h[:1], h.shape), equal_nan=h.dtype.kind in "fc"):
-            constant[i] = h[0]
-    if len(constant) == len(leaves) and leaves:  # keep one batched: the sample axis must exist
-        constant.pop(max(constant))
-    at = [i for i in range(len(leaves)) if i not in constant]
-
-    def folded(varying):
-        full = [constant.get(i) for i in range(len(leaves))]
-        for i, x in zip(at, varying):
-            full[i] = x
-        return fn(jax.tree.unflatten(treedef, full))
-
-    return folded, [leaves[i] for i in at]
-
-
 def map_samples(fn, batch, *, mesh: Mesh | None = None, devices=None):
     """``vmap(fn)`` over the leading axis of ``batch`` with the samples sharded over ``mesh``
     (default: :func:`sample_mesh` of ``devices``); returns the per-sample outputs of the real
     samples (padding removed), as sharded arrays.  Leaves equal in every sample are folded in
-    as constants (:func:`fold_constant_leaves`)."""
+    as constants (:func:`robjax.uncertainty.fold_constant_leaves`)."""
     mesh = sample_mesh(devices) if mesh is None else mesh
     n = _batch_size(batch)
     fn, batch = fold_constant_leaves(fn, batch)
@@ -217,5 +184,5 @@ def value_and_grad_over_samples(loss_per_sample, params, batch, *, reduce: str =
 
 __all__ = [
     "AXIS", "sample_mesh", "pad_samples", "shard_samples", "replicate", "masked_mean", "masked_max",
-    "masked_cvar", "fold_constant_leaves", "map_samples", "monte_carlo_summary", "value_and_grad_over_samples",
+    "masked_cvar", "map_samples", "monte_carlo_summary", "value_and_grad_over_samples",
 ]

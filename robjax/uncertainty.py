@@ -71,7 +71,7 @@ from robjax._pytree import pytree_dataclass, static_field
 
 __all__ = [
     "Perturbation", "NoiseRange", "Spec", "scale", "add", "set_value", "set_uniform",
-    "sample", "sample_noise", "sample_with_noise", "valid_fields",
+    "sample", "sample_noise", "sample_with_noise", "valid_fields", "fold_constant_leaves", "vmap_samples",
 ]
 
 _DISTRIBUTIONS = ("uniform", "normal", "log_uniform")
@@ -369,6 +369,50 @@ def sample(plant, spec: Spec, key, n: int):
             xs = xs.reshape(xs.shape + (1,) * (w.ndim - xs.ndim))
             batch[other] = _valid(other, w * xs, nominal[other]).astype(w.dtype)
     return dataclasses.replace(plant, **batch)
+
+
+FOLD_MAX_ELEMENTS = 4096
+"""Per-sample size up to which a leaf equal in every sample is folded in as a constant
+(:func:`fold_constant_leaves`); larger ones stay batched (a constant of that size would
+bloat the compiled program)."""
+
+
+def fold_constant_leaves(fn, batch):
+    """(fn', varying): ``fn'(varying_sample) == fn(sample)``, with every concrete leaf of
+    ``batch`` that is equal in all samples closed over as a constant (its first sample, as
+    NumPy) instead of batched.  ``uncertainty.sample`` broadcasts every leaf of the nominal
+    plant; vmapped as they are, the dynamics see all of them traced and lose the constant
+    folding and zero pruning of the unrolled fast path (``vmap(simulate)`` over a Monte
+    Carlo of masses and payload, float64, 256 samples, 2 CPU cores: RX-60 123 -> 15 ms,
+    Puma 560 219 -> 46 ms, results equal to 1e-16).  At least one leaf stays batched."""
+    leaves, treedef = jax.tree.flatten(batch)
+    constant = {}
+    for i, x in enumerate(leaves):
+        if np.ndim(x) < 1 or isinstance(x, jax.core.Tracer) or np.size(x) > FOLD_MAX_ELEMENTS * np.shape(x)[0]:
+            continue
+        h = np.asarray(x)
+        if h.shape[0] > 0 and np.array_equal(h, np.broadcast_to(h[:1], h.shape), equal_nan=h.dtype.kind in "fc"):
+            constant[i] = h[0]
+    if len(constant) == len(leaves) and leaves:  # keep one batched: the sample axis must exist
+        constant.pop(max(constant))
+    at = [i for i in range(len(leaves)) if i not in constant]
+
+    def folded(varying):
+        full = [constant.get(i) for i in range(len(leaves))]
+        for i, x in zip(at, varying):
+            full[i] = x
+        return fn(jax.tree.unflatten(treedef, full))
+
+    return folded, [leaves[i] for i in at]
+
+
+def vmap_samples(fn, batch):
+    """``jax.vmap(fn)(batch)`` over the leading (sample) axis, with the leaves equal in every
+    sample folded in as constants (:func:`fold_constant_leaves`): the way to roll out a
+    Monte Carlo batch from :func:`sample` (``robjax.sharding.map_samples`` does the same over
+    several devices)."""
+    folded, varying = fold_constant_leaves(fn, batch)
+    return jax.vmap(folded)(varying)
 
 
 def sample_noise(spec: Spec, key, n: int, dtype=None):

@@ -151,19 +151,20 @@ def test_leaves_equal_in_every_sample_are_folded_in_as_constants():
     def qdd(p):
         return dynamics.forward_dynamics(p, q, 0.5 * q, jnp.ones(3))
 
-    folded, varying = sharding.fold_constant_leaves(qdd, batch)
+    folded, varying = uncertainty.fold_constant_leaves(qdd, batch)
     assert len(varying) == 2 and {v.shape for v in varying} == {(6, 3), (6,)}
     np.testing.assert_allclose(jax.vmap(folded)(varying), jax.vmap(qdd)(batch), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(sharding.map_samples(qdd, batch, devices=1), jax.vmap(qdd)(batch), rtol=1e-12)
+    np.testing.assert_allclose(uncertainty.vmap_samples(qdd, batch), jax.vmap(qdd)(batch), rtol=1e-12)
     count = lambda f, b: sum(str(jax.make_jaxpr(jax.vmap(f))(b)).count(op) for op in (" cos ", " sin "))  # noqa: E731
     assert count(folded, varying) < count(qdd, batch)
     seen = []
 
     def inside(b):
-        seen.append(len(sharding.fold_constant_leaves(qdd, b)[1]))
+        seen.append(len(uncertainty.fold_constant_leaves(qdd, b)[1]))
         return 0.0
 
     jax.jit(inside)(batch)
     assert seen == [len(jax.tree.leaves(batch))]
     same = jax.tree.map(lambda x: jnp.broadcast_to(x[:1], x.shape), batch)
-    assert len(sharding.fold_constant_leaves(qdd, same)[1]) == 1
+    assert len(uncertainty.fold_constant_leaves(qdd, same)[1]) == 1
