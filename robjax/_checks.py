@@ -19,6 +19,18 @@ def is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+def first_if_same_in_every_sample(x, max_elements: int | None = None):
+    """The first sample of ``x`` (leading axis = samples) as NumPy when ``x`` is concrete and
+    every sample equals it (NaNs equal), else None; also None past ``max_elements`` per sample."""
+    if np.ndim(x) < 1 or not is_concrete(x) or np.shape(x)[0] == 0:
+        return None
+    if max_elements is not None and np.size(x) > max_elements * np.shape(x)[0]:
+        return None
+    h = np.asarray(x)
+    same = np.array_equal(h, np.broadcast_to(h[:1], h.shape), equal_nan=h.dtype.kind in "fc")
+    return h[0] if same else None
+
+
 def as_float_array(name: str, x, shape: tuple | None = None):
     """``x`` as a float JAX array of the default float dtype, with an optional exact shape."""
     if isinstance(x, (list, tuple)) or np.isscalar(x) or isinstance(x, np.ndarray):

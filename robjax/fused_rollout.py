@@ -39,7 +39,7 @@ import numpy as np
 
 from robjax import _ldlt
 from robjax import _scalar as s
-from robjax._checks import is_concrete
+from robjax._checks import first_if_same_in_every_sample, is_concrete
 from robjax.control import PD, ComputedTorque, PDGains, PDGravity
 from robjax.plants import _unrolled
 from robjax.plants.chain import SerialChain
@@ -109,13 +109,15 @@ def _split_plant(plant, B):
     for f in dataclasses.fields(plant):
         if f.metadata.get("static", False):
             continue
-        x = np.asarray(getattr(plant, f.name), np.float64)
-        if x.ndim == 0 or x.shape[0] != B:
+        leaf = getattr(plant, f.name)
+        if np.ndim(leaf) == 0 or np.shape(leaf)[0] != B:
             raise ValueError(f"plant: a batched plant needs a leading axis of length batch = {B} on every leaf "
-                             f"(uncertainty.sample(plant, spec, key, {B})), got {f.name} with shape {x.shape}")
+                             f"(uncertainty.sample(plant, spec, key, {B})), got {f.name} with shape {np.shape(leaf)}")
         # NumPy, not jnp: under jit a jnp constant would be a tracer, not folded
-        constant[f.name] = x[0].astype(getattr(plant, f.name).dtype)  # a varying leaf's: its shape and dtype
-        if not np.all(x == x[:1]):
+        first = first_if_same_in_every_sample(leaf)
+        x = np.asarray(leaf, np.float64)
+        constant[f.name] = x[0].astype(leaf.dtype) if first is None else first  # varying: its shape and dtype
+        if first is None:
             varying.append((f.name, x.shape[1:]))
             cols.append(x.reshape(B, -1))
     cols = np.concatenate(cols, 1) if cols else np.zeros((B, 0))

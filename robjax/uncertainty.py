@@ -66,7 +66,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from robjax._checks import is_concrete
+from robjax._checks import first_if_same_in_every_sample, is_concrete
 from robjax._pytree import pytree_dataclass, static_field
 
 __all__ = [
@@ -386,13 +386,8 @@ def fold_constant_leaves(fn, batch):
     Carlo of masses and payload, float64, 256 samples, 2 CPU cores: RX-60 123 -> 15 ms,
     Puma 560 219 -> 46 ms, results equal to 1e-16).  At least one leaf stays batched."""
     leaves, treedef = jax.tree.flatten(batch)
-    constant = {}
-    for i, x in enumerate(leaves):
-        if np.ndim(x) < 1 or isinstance(x, jax.core.Tracer) or np.size(x) > FOLD_MAX_ELEMENTS * np.shape(x)[0]:
-            continue
-        h = np.asarray(x)
-        if h.shape[0] > 0 and np.array_equal(h, np.broadcast_to(h[:1], h.shape), equal_nan=h.dtype.kind in "fc"):
-            constant[i] = h[0]
+    firsts = [first_if_same_in_every_sample(x, FOLD_MAX_ELEMENTS) for x in leaves]
+    constant = {i: h for i, h in enumerate(firsts) if h is not None}
     if len(constant) == len(leaves) and leaves:  # keep one batched: the sample axis must exist
         constant.pop(max(constant))
     at = [i for i in range(len(leaves)) if i not in constant]
