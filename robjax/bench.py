@@ -429,7 +429,8 @@ def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_na
     plain loop elsewhere) on the bench's closed loop: ``law_name`` (PD, or computed torque
     "CT" with the nominal plant as its model; kp = 100, kd = 20) to the set point, Euler, dt;
     ``plants="monte_carlo"``: each environment its own plant (:func:`monte_carlo_spec`),
-    then also ``simulate`` on the same plants and law (vmapped), timed in alternation."""
+    then also ``simulate`` on the same plants and law (:func:`robjax.uncertainty.vmap_samples`),
+    timed in alternation."""
     import jax
     import jax.numpy as jnp
 
@@ -460,8 +461,8 @@ def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_na
             return simulate(p, law, g, ref, (q, jnp.zeros(n, dtype)), dt=DT, steps=steps, integrator="euler",
                             state_bound=DEFAULT_STATE_BOUND).q[-1]
 
-        (best, first), (sim_best, _) = _timeit_alternating(
-            [(f, (q0,)), (jax.jit(lambda q: jax.vmap(one)(plant, q)), (q0,))], repeats=repeats)
+        sim = jax.jit(lambda q: uncertainty.vmap_samples(lambda pq: one(*pq), (plant, q)))  # unperturbed leaves folded
+        (best, first), (sim_best, _) = _timeit_alternating([(f, (q0,)), (sim, (q0,))], repeats=repeats)
         out["simulate_env_steps_per_s"] = B * steps / sim_best
     else:
         best, first = _timeit(f, q0, repeats=repeats)

@@ -1,0 +1,51 @@
+"""The whole-horizon kernel on a Monte Carlo of plants on a GPU (issue 13, session 27): each
+environment its own link masses, payload and viscous friction (``bench.monte_carlo_spec``),
+PD and computed torque against the nominal model, float64, batch 16384, 200 steps; each row
+against ``simulate`` on the same plants (vmapped, timed in alternation) and, for the Pallas
+kernel, the largest relative ISE difference from the same step as a plain XLA loop; then MJX
+on the nominal plant (PD) in the same process.  Rows as :func:`robjax.bench.measure_fused`.
+
+Usage: python experiments/gpu_montecarlo_kernel.py OUT_DIR   (writes OUT_DIR/gpu_montecarlo_kernel.json
+after each row)
+"""
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import jax  # noqa: E402
+
+from robjax import bench  # noqa: E402
+
+CASES = (("puma560", "PD"), ("puma560", "CT"), ("planar2", "PD"))
+B, STEPS = 16384, 200
+
+
+def main(out):
+    jax.config.update("jax_enable_x64", True)
+    os.makedirs(out, exist_ok=True)
+    res = dict(device=str(jax.devices()[0]), fused=[], mjx=[])
+
+    def save():
+        bench._atomic_write(os.path.join(out, "gpu_montecarlo_kernel.json"), json.dumps(res, indent=1))
+
+    for robot, law in CASES:
+        r = bench.measure_fused(robot, "float64", B, STEPS, 2, "monte_carlo", law)
+        res["fused"].append(r)
+        print(f"{robot} {law} Monte Carlo B={B}: kernel {r['env_steps_per_s']:.3g} env-steps/s, simulate "
+              f"{r['simulate_env_steps_per_s']:.3g} ({r['env_steps_per_s'] / r['simulate_env_steps_per_s']:.1f}x), "
+              f"max rel ISE diff vs loop {r.get('max_rel_diff_vs_loop', float('nan')):.1e}, first {r['first_call_s']:.1f} s",
+              flush=True)
+        save()
+    for robot in ("puma560", "planar2"):
+        m = bench.measure_mjx(robot, "float64", B, STEPS, 2)
+        res["mjx"].append(m)
+        k = bench._find(res["fused"], robot=robot, law="PD")
+        print(f"MJX {robot} nominal PD B={B}: {m['env_steps_per_s']:.3g} env-steps/s; kernel Monte Carlo / MJX "
+              f"{k['env_steps_per_s'] / m['env_steps_per_s']:.1f}", flush=True)
+        save()
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
