@@ -35,7 +35,8 @@
 #                                                      as shipped and with CUDA-graph while loops
 #                                                      (experiments/gpu_loop_overhead.py), then pindof (~450 s)
 #   bash experiments/gpu_session.sh OUT_DIR montecarlo the whole-horizon kernel with per-environment plants
-#                                                      against MJX, the gradients at GPU barriers from 4 joints,
+#                                                      (gpu_montecarlo_kernel.py: PD, computed torque; against
+#                                                      simulate and MJX), the gradients at GPU barriers from 4 joints,
 #                                                      then the GPU tests not yet run on a card (~450 s)
 #   bash experiments/gpu_session.sh OUT_DIR install    the wheels and the checks only
 set -u
@@ -74,7 +75,7 @@ elif [ "$MODE" = pindof ] || [ "$MODE" = loops ]; then
     tests/test_fast_paths.py::test_forward_dynamics_second_derivatives_match_reference \
     tests/test_fast_paths.py::test_vmap_over_plants_and_float32 "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode"
 elif [ "$MODE" = montecarlo ]; then
-  timeout 140 python3 -m robjax.bench --sections mjx,fused --budget-s 120 --out "$OUT" --tag gpu7_fused
+  timeout 170 python3 experiments/gpu_montecarlo_kernel.py "$OUT" 2>&1 | grep -v -i warn | tee "$OUT/gpu_montecarlo_kernel.txt"
   timeout 150 python3 -m robjax.bench --sections gradients --budget-s 130 --out "$OUT" --tag gpu7_gradients
   pytest_named 150 tests/test_fused_rollout.py::test_batched_plant_equals_simulate_per_sample \
     tests/test_fused_rollout.py::test_model_based_laws_against_a_fixed_model_equal_simulate \
