@@ -429,8 +429,8 @@ def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_na
     plain loop elsewhere) on the bench's closed loop: ``law_name`` (PD, or computed torque
     "CT" with the nominal plant as its model; kp = 100, kd = 20) to the set point, Euler, dt;
     ``plants="monte_carlo"``: each environment its own plant (:func:`monte_carlo_spec`),
-    then also ``simulate`` on the same plants and law (:func:`robjax.uncertainty.vmap_samples`),
-    timed in alternation."""
+    then also ``simulate`` on the same plants and law (:func:`robjax.uncertainty.vmap_samples`,
+    and a plain vmap over every plant leaf), timed in alternation."""
     import jax
     import jax.numpy as jnp
 
@@ -462,8 +462,11 @@ def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_na
                             state_bound=DEFAULT_STATE_BOUND).q[-1]
 
         sim = jax.jit(lambda q: uncertainty.vmap_samples(lambda pq: one(*pq), (plant, q)))  # unperturbed leaves folded
-        (best, first), (sim_best, _) = _timeit_alternating([(f, (q0,)), (sim, (q0,))], repeats=repeats)
+        plain = jax.jit(lambda p, q: jax.vmap(one)(p, q))  # every plant leaf batched
+        (best, first), (sim_best, _), (plain_best, _) = _timeit_alternating(
+            [(f, (q0,)), (sim, (q0,)), (plain, (plant, q0))], repeats=repeats)
         out["simulate_env_steps_per_s"] = B * steps / sim_best
+        out["simulate_every_leaf_batched_env_steps_per_s"] = B * steps / plain_best
     else:
         best, first = _timeit(f, q0, repeats=repeats)
     out.update(env_steps_per_s=B * steps / best, run_s=best, first_call_s=first)
@@ -840,6 +843,9 @@ def ratios(res: dict) -> list[dict]:
         if mc:
             add(f"{tag}, Monte Carlo (per-sample masses, payload, friction) / simulate on the same plants, B={f['batch']}",
                 f["env_steps_per_s"] / f["simulate_env_steps_per_s"], None)
+            if "simulate_every_leaf_batched_env_steps_per_s" in f:
+                add(f"simulate {f['robot']} {f['dtype']} {law} Monte Carlo, uncertainty.vmap_samples / vmap over every "
+                    f"plant leaf, B={f['batch']}", f["simulate_env_steps_per_s"] / f["simulate_every_leaf_batched_env_steps_per_s"], None)
             tag += ", Monte Carlo, against MJX's nominal plant"
         if law != "PD":
             continue
@@ -916,13 +922,14 @@ def markdown(res: dict) -> str:
     lines += ["", "## Whole-horizon kernel (robjax.fused_rollout, set point)", "",
               "Plants: `nominal` (one plant) or `monte_carlo` (each environment its own: link masses x U(0.8, 1.2), "
               "payload U(0, 2) kg, viscous friction x U(0.5, 1.5); `bench.monte_carlo_spec`).", "",
-              "| robot | law | dtype | batch | steps | kernel | plants | env-steps/s | simulate, same plants | run s | first call s | ISE vs plain loop (max rel) |",
-              "| --- | --- | --- | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+              "| robot | law | dtype | batch | steps | kernel | plants | env-steps/s | simulate, same plants (vmap_samples) | simulate, every leaf batched | run s | first call s | ISE vs plain loop (max rel) |",
+              "| --- | --- | --- | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in res.get("fused", []):
         diff = r.get("max_rel_diff_vs_loop")
-        sim = r.get("simulate_env_steps_per_s")
+        sim, plain = (r.get(k) for k in ("simulate_env_steps_per_s", "simulate_every_leaf_batched_env_steps_per_s"))
         lines.append(f"| {r['robot']} | {r.get('law', 'PD')} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['kernel']} | "
                      f"{r.get('plants', 'nominal')} | {r['env_steps_per_s']:.3g} | {'' if sim is None else f'{sim:.3g}'} | "
+                     f"{'' if plain is None else f'{plain:.3g}'} | "
                      f"{r['run_s']:.3g} | {r['first_call_s']:.2f} | "
                      f"{'' if diff is None else f'{diff:.1e}'} |")
     lines += ["", "## Baselines", "", "| baseline | env-steps/s |", "| --- | ---: |"]
