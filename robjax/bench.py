@@ -1227,7 +1227,7 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
         save(res)
     if "fused" in sections:
         for robot, dt, B, T, *mc in cfg["fused_cases"]:
-            kind, law = (mc + ["nominal", "PD"][len(mc):])[:2]
+            kind, law = (mc[0] if mc else "nominal"), (mc[1] if len(mc) > 1 else "PD")  # optional 5th, 6th
             r = attempt(f"fused {robot} {law} {dt} {B} T={T} {kind}",
                         lambda: measure_fused(robot, dt, B, T, cfg["repeats"], kind, law))
             if r:

@@ -480,44 +480,30 @@ def mass_matrix_and_bias(chain, q, qd):
 
 
 def friction(chain, qd):
-    """``chain.friction(qd)`` (viscous f_v qd plus the smoothed Coulomb term of
-    :mod:`robjax.plants.chain`) as one scalar per joint.  With concrete friction parameters
-    each joint's terms are written out and the zero ones pruned: XLA may not drop tanh(.) * 0
-    (IEEE), so a frictionless arm would still pay one tanh per joint and step."""
+    """``chain.friction(qd)`` as one scalar per joint: G^2 B qd + tanh(qd / w) ((Fc+ - Fc-) / 2
+    + (Fc+ + Fc-) / 2 tanh(qd / w)), Fc = |G| Tc (viscous plus the smoothed Coulomb term of
+    :mod:`robjax.plants.chain`).  With concrete friction parameters (floats, or
+    :class:`PerEnvLeaf` arrays) each joint's terms are written out and the zero ones pruned:
+    XLA may not drop tanh(.) * 0 (IEEE), so a frictionless arm would still pay one tanh per
+    joint and step."""
     n = chain.dof
     params = (chain.gear_ratio, chain.viscous, chain.coulomb, chain.coulomb_width)
-    if any(isinstance(x, PerEnvLeaf) for x in params):
-        return _friction_per_env(chain, qd)
     if not all(is_concrete(x) for x in params):
         f = chain.friction(qd)
         return [f[i] for i in range(n)]
-    with jax.ensure_compile_time_eval():  # G^2 f_v, |G| f_c as values even under jit (else traced)
-        _, fv, fc = (_leaf(x) for x in chain._joint_side_motor())
-    w = _leaf(chain.coulomb_width)
-    out = []
-    for i in range(n):
-        f = s.mul(s.constant(float(fv[i])), qd[i])
-        odd, even = 0.5 * (fc[i, 0] - fc[i, 1]), 0.5 * (fc[i, 0] + fc[i, 1])
-        if odd or even:
-            t = jnp.tanh(qd[i] / float(w))
-            f = s.add(f, s.mul(t, s.add(s.constant(float(odd)), s.mul(s.constant(float(even)), t))))
-        out.append(f)
-    return out
-
-
-def _friction_per_env(chain, qd):
-    """:func:`friction` with some of its parameters :class:`PerEnvLeaf`: per joint
-    G^2 B qd + tanh(qd / w) ((Fc+ - Fc-) / 2 + (Fc+ + Fc-) / 2 tanh(qd / w)), Fc = |G| Tc."""
-    G, B, Tc, w = (_leaf(x) for x in (chain.gear_ratio, chain.viscous, chain.coulomb, chain.coulomb_width))
+    G, B, Tc, w = (_leaf(x) for x in params)
     w = s.constant(_at(w))
     out = []
-    for i in range(chain.dof):
+    for i in range(n):
         g = s.constant(_at(G, i))
         ag = abs(g)
         fp, fm = s.mul(ag, s.constant(_at(Tc, i, 0))), s.mul(ag, s.constant(_at(Tc, i, 1)))
-        t = jnp.tanh(qd[i] / w)
         odd, even = s.mul(0.5, s.sub(fp, fm)), s.mul(0.5, s.add(fp, fm))
-        out.append(s.add(s.mul(s.mul(s.mul(g, g), s.constant(_at(B, i))), qd[i]), s.mul(t, s.add(odd, s.mul(even, t)))))
+        f = s.mul(s.mul(s.mul(g, g), s.constant(_at(B, i))), qd[i])
+        if not (s.is_zero(odd) and s.is_zero(even)):
+            t = jnp.tanh(qd[i] / w)
+            f = s.add(f, s.mul(t, s.add(odd, s.mul(even, t))))
+        out.append(f)
     return out
 
 
