@@ -1,6 +1,6 @@
 """The whole-horizon kernel on a Monte Carlo of plants on a GPU (issue 13, session 27): each
 environment its own link masses, payload and viscous friction (``bench.monte_carlo_spec``),
-PD and computed torque against the nominal model, float64, batch 16384, 200 steps; each row
+PD, PID and computed torque against the nominal model, float64, batch 16384, 200 steps; each row
 against ``simulate`` on the same plants (vmapped, timed in alternation) and, for the Pallas
 kernel, the largest relative ISE difference from the same step as a plain XLA loop; then MJX
 on the nominal plant (PD) in the same process.  Rows as :func:`robjax.bench.measure_fused`.
@@ -18,7 +18,7 @@ import jax  # noqa: E402
 
 from robjax import bench  # noqa: E402
 
-CASES = (("puma560", "PD"), ("puma560", "CT"), ("planar2", "PD"))
+CASES = (("puma560", "PD"), ("puma560", "CT"), ("puma560", "PID"), ("planar2", "PD"))
 B, STEPS = 16384, 200
 
 

@@ -58,7 +58,8 @@ def config(quick: bool, platform_name: str) -> dict:
             mujoco_samples=2, rollout_batch=16, grad_batch=16, grad_steps=20,
             memory_horizons=[20], checkpoint_every=10, compile_steps=20, compile_plain=False,
             hand_batches=[16], hand_steps=20, extra=[], profile_batches=[16],
-            fused_cases=[("planar2", "float32", 16, 20), ("planar2", "float32", 16, 20, "monte_carlo", "CT")],
+            fused_cases=[("planar2", "float32", 16, 20), ("planar2", "float32", 16, 20, "monte_carlo", "CT"),
+                         ("planar2", "float32", 16, 20, "monte_carlo", "PID")],
             unroll_cases=[("planar2", 16, 20, (1, 4))],
         )
     gpu = platform_name != "cpu"
@@ -85,10 +86,11 @@ def config(quick: bool, platform_name: str) -> dict:
                       ("planar2", "float32", 16384, 200), ("puma560", "float32", 16384, 200)]
                      + [(r, "float64", B, 200) for r in ("planar2", "puma560") for B in (1024, 16384)]
                      + [(r, "float64", 16384, 200, "monte_carlo") for r in ("planar2", "puma560")]
-                     + [("puma560", dt, 16384, 200, "monte_carlo", "CT") for dt in ("float32", "float64")]) if gpu else
+                     + [("puma560", dt, 16384, 200, "monte_carlo", law) for dt in ("float32", "float64")
+                        for law in ("CT", "PID")]) if gpu else
                     [("planar2", "float32", 16, 200), ("planar2", "float32", 1024, 1000), ("planar2", "float32", 4096, 200),
                      ("puma560", "float32", 4096, 200)] + [(r, "float64", B, 200) for r in ("planar2", "puma560") for B in (16, 256)]
-                    + [("puma560", "float64", 256, 200, "monte_carlo"), ("puma560", "float64", 256, 200, "monte_carlo", "CT")],
+                    + [("puma560", "float64", 256, 200, "monte_carlo", law) for law in ("PD", "CT", "PID")],
         # kernels per step and launch cost; scan unrolling (XLA may fuse across unrolled steps)
         profile_batches=[1, 1024] if gpu else [16],
         unroll_cases=[("hand", 1024, 1000, (1, 10, 50)), ("planar2", 1024, 1000, (1, 10, 50)),
@@ -426,8 +428,9 @@ def monte_carlo_spec():
 
 def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_name="PD"):
     """:func:`robjax.fused_rollout.setpoint_rollout` (the whole-horizon kernel on a GPU, its
-    plain loop elsewhere) on the bench's closed loop: ``law_name`` (PD, or computed torque
-    "CT" with the nominal plant as its model; kp = 100, kd = 20) to the set point, Euler, dt;
+    plain loop elsewhere) on the bench's closed loop: ``law_name`` (PD, PID with ki = 10, or
+    computed torque "CT" with the nominal plant as its model; kp = 100, kd = 20) to the set
+    point, Euler, dt;
     ``plants="monte_carlo"``: each environment its own plant (:func:`monte_carlo_spec`),
     then also ``simulate`` on the same plants and law (:func:`robjax.uncertainty.vmap_samples`,
     and a plain vmap over every plant leaf), timed in alternation."""
@@ -435,15 +438,17 @@ def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_na
     import jax.numpy as jnp
 
     from robjax import fused_rollout, uncertainty
-    from robjax.control import PD, ComputedTorque, PDGains
+    from robjax.control import PD, PID, ComputedTorque, PDGains, PIDGains
     from robjax.simulate import DEFAULT_STATE_BOUND, simulate
 
     dtype = jnp.dtype(dtype_name)
     nominal = _robot(robot, dtype)
     n = nominal.dof
     plant = nominal if plants == "nominal" else uncertainty.sample(nominal, monte_carlo_spec(), jax.random.key(7), B)
-    law = {"PD": PD(), "CT": ComputedTorque(nominal)}[law_name]
+    law = {"PD": PD(), "CT": ComputedTorque(nominal), "PID": PID()}[law_name]
     gains = PDGains(np.full(n, 100.0), np.full(n, 20.0))
+    if law_name == "PID":
+        gains = PIDGains(gains.kp, np.full(n, 10.0), gains.kd)  # _law's
     qr, ref = _setpoint(n, dtype)
     kernel = "pallas" if jax.default_backend() == "gpu" else "loop"
 
@@ -455,7 +460,7 @@ def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_na
     f = ise(kernel)
     out = dict(robot=robot, dtype=dtype_name, batch=B, steps=steps, kernel=kernel, plants=plants, law=law_name)
     if plants == "monte_carlo":
-        g = PDGains(jnp.asarray(gains.kp, dtype), jnp.asarray(gains.kd, dtype))
+        g = jax.tree.map(lambda x: jnp.asarray(x, dtype), gains)
 
         def one(p, q):
             return simulate(p, law, g, ref, (q, jnp.zeros(n, dtype)), dt=DT, steps=steps, integrator="euler",

@@ -9,7 +9,8 @@ holding ``block`` environments' joint positions and velocities in registers, wri
 once at the end.
 
 The closed loop is the bench's (``robjax.bench``): PD on the true state to a constant
-reference, tau = K_P (q_r - q) - K_D qd, the chain's friction, forward dynamics by the
+reference, tau = K_P (q_r - q) - K_D qd (or PD + gravity, computed torque, P, PI, PID with
+saturation and anti-windup: :func:`_controller`), the chain's friction, forward dynamics by the
 unrolled CRBA + RNEA + LDL^T (:mod:`robjax.plants._unrolled`, :mod:`robjax._ldlt`, the
 same scalar code as the fast path) and semi-implicit Euler,
 
@@ -40,7 +41,7 @@ import numpy as np
 from robjax import _ldlt
 from robjax import _scalar as s
 from robjax._checks import first_if_same_in_every_sample, is_concrete
-from robjax.control import PD, ComputedTorque, PDGains, PDGravity
+from robjax.control import P, PD, PI, PID, ComputedTorque, PDGains, PDGravity, PGains, PIDGains, PIGains
 from robjax.plants import _unrolled
 from robjax.plants.chain import SerialChain
 
@@ -70,15 +71,59 @@ def _reference_constants(q_ref, n):
     return [float(x) for x in np.broadcast_to(a, (n,))]
 
 
-def _law_torque(law, n, pin_trig):
-    """(q, qd, K_P e - K_D qd) -> tau as scalars, for the law's model-based part: PD adds
-    nothing; PD + gravity tau = g^(q) + (K_P e - K_D qd); computed torque
-    tau = M^(q) (K_P e - K_D qd) + n^(q, qd) (the model's inverse dynamics, friction
-    included), as :mod:`robjax.control.centralized` with a set point (q_r' = q_r'' = 0)."""
+PD_FAMILY = (PD, PDGravity, ComputedTorque)
+PID_FAMILY = (P, PI, PID)
+
+
+def _gain_fn(name, v, n):
+    """x (n scalars) -> K x for a gain given as :func:`_gain_rows` accepts."""
+    K = _gain_rows(name, v, n)
+    return lambda x: [s.add(*(s.mul(k, xj) for k, xj in zip(row, x))) for row in K]
+
+
+def _limit_constants(limit, n):
+    if limit is None:
+        return None
+    if not is_concrete(limit):
+        raise ValueError("law.limit must be concrete (folded into the kernel), got a tracer")
+    a = np.asarray(limit, np.float64)
+    if a.ndim > 1 or a.ndim == 1 and a.shape != (n,) or not np.all(np.isfinite(a) & (a > 0)):
+        raise ValueError(f"law.limit must be a positive finite scalar or ({n},) torque limit, got {a}")
+    return [float(x) for x in np.broadcast_to(a, (n,))]
+
+
+def _controller(law, gains, n, dt, pin_trig):
+    """(m, law_step) with ``law_step(q, qd, z, e) -> (tau, z_next)`` on scalars, ``z`` the
+    law's m state scalars (zeros at t = 0) and e = q_r - q, for a set point (q_r' = q_r'' = 0):
+
+    * PD: tau = K_P e - K_D qd; PD + gravity adds the model's g^(q); computed torque
+      tau = M^(q) (K_P e - K_D qd) + n^(q, qd) (the model's inverse dynamics, friction
+      included), as :mod:`robjax.control.centralized`;
+    * P, PI, PID (:mod:`robjax.control._pid`, lee-meen408 lecture 10): v = K_P e + I - K_D qd,
+      tau = sat(v), and the integral action I_{k+1} = I_k + h r_k with r_k = K_I e_k,
+      0 while clamped (``anti_windup="clamping"``: |v| > limit and e v > 0), or
+      K_I e_k + K_b (tau_k - v_k) (``"back_calculation"``); m = n (I), 0 for P."""
+    if isinstance(law, PID_FAMILY):
+        return _pid_controller(law, gains, n, dt)
+    if not isinstance(law, PD_FAMILY):
+        raise ValueError("law must be PD(), PDGravity(model), ComputedTorque(model), P(), PI() or PID() "
+                         f"of robjax.control, got {type(law).__name__}")
+    if not isinstance(gains, PDGains):
+        raise ValueError(f"gains must be a robjax.control.PDGains for {type(law).__name__}, got {type(gains).__name__}")
+    KP, KD = _gain_fn("kp", gains.kp, n), _gain_fn("kd", gains.kd, n)
+    model_tau = _model_torque(law, n, pin_trig)
+
+    def law_step(q, qd, z, e):
+        return model_tau(q, qd, [s.sub(a, b) for a, b in zip(KP(e), KD(qd))]), z
+
+    return 0, law_step
+
+
+def _model_torque(law, n, pin_trig):
+    """(q, qd, v = K_P e - K_D qd) -> tau as scalars, the PD family's model-based part: PD adds
+    nothing; PD + gravity tau = g^(q) + v; computed torque tau = M^(q) v + n^(q, qd)."""
     if type(law) is PD:
         return lambda q, qd, v: v
-    if not isinstance(law, (PDGravity, ComputedTorque)):
-        raise ValueError(f"law must be PD(), PDGravity(model) or ComputedTorque(model), got {type(law).__name__}")
     model = law.model
     if not isinstance(model, SerialChain) or model.dof != n or np.ndim(model.mass) != 1:
         raise ValueError(f"law.model must be one robjax.plants.SerialChain of {n} joints (the controller's "
@@ -96,6 +141,36 @@ def _law_torque(law, n, pin_trig):
         return [s.add(t, x) for t, x in zip(_unrolled.rnea(links, a0, kin, qd, v), f)]
 
     return tau
+
+
+def _pid_controller(law, gains, n, dt):
+    kind = type(law)
+    want = {P: PGains, PI: PIGains, PID: PIDGains}[kind]
+    if not isinstance(gains, want):
+        raise ValueError(f"gains must be a robjax.control.{want.__name__} for {kind.__name__}, got "
+                         f"{type(gains).__name__}")
+    KP = _gain_fn("kp", gains.kp, n)
+    KI = None if kind is P else _gain_fn("ki", gains.ki, n)
+    KD = _gain_fn("kd", gains.kd, n) if kind is PID else None
+    lim = _limit_constants(law.limit, n)
+    wind = "none" if kind is P else law.anti_windup
+    KB = _gain_fn("kb", gains.kb, n) if wind == "back_calculation" else None
+
+    def law_step(q, qd, z, e):
+        v = [s.add(a, b) for a, b in zip(KP(e), z)] if z else KP(e)
+        if KD is not None:
+            v = [s.sub(a, b) for a, b in zip(v, KD(qd))]
+        u = v if lim is None else [jnp.clip(x, -L, L) for x, L in zip(v, lim)]
+        if KI is None:
+            return u, z
+        r = KI(e)
+        if wind == "clamping":
+            r = [jnp.where((jnp.abs(x) > L) & (ei * x > 0), 0.0, ri) for x, L, ei, ri in zip(v, lim, e, r)]
+        elif wind == "back_calculation":
+            r = [s.add(ri, c) for ri, c in zip(r, KB([s.sub(a, b) for a, b in zip(u, v)]))]
+        return u, [s.add(zi, s.mul(dt, ri)) for zi, ri in zip(z, r)]
+
+    return (0 if KI is None else n), law_step
 
 
 def _split_plant(plant, B):
@@ -137,27 +212,23 @@ def _with_columns(plant, varying, cols):
     return dataclasses.replace(plant, **leaves)
 
 
-def _step_fn(plant, varying, law, kp, kd, q_ref, dt, pin_trig=True):
-    """(q list, qd list, plant columns) -> (q list, qd list, |q_r - q|^2): one period on
-    scalars (arrays of any one shape: a kernel block or the whole batch); the plant's
-    varying leaves (``varying``, :func:`_split_plant`) are read from the columns, the rest are
-    constants; ``law``: :func:`_law_torque`'s; ``pin_trig``: the joint trig's pins
-    (:func:`robjax.plants._unrolled.joint_trig`; off for a Pallas kernel: on a GPU they are
-    optimisation barriers, which a kernel cannot lower)."""
+def _step_fn(plant, varying, law, gains, q_ref, dt, pin_trig=True):
+    """(m, step) with ``step(q, qd, z, cols) -> (q, qd, z, |q_r - q|^2)``: one period on
+    scalars (arrays of any one shape: a kernel block or the whole batch), ``z`` the law's m
+    state scalars (:func:`_controller`); the plant's varying leaves (``varying``,
+    :func:`_split_plant`) are read from the columns, the rest are constants; ``pin_trig``: the
+    joint trig's pins (:func:`robjax.plants._unrolled.joint_trig`; off for a Pallas kernel:
+    on a GPU they are optimisation barriers, which a kernel cannot lower)."""
     n = plant.dof
-    KP, KD = _gain_rows("kp", kp, n), _gain_rows("kd", kd, n)
     qr = _reference_constants(q_ref, n)
-    law_tau = _law_torque(law, n, pin_trig)
+    m, law_step = _controller(law, gains, n, dt, pin_trig)
     fixed = None if varying else _unrolled.link_data(plant)
 
-    def gain(K, x):
-        return [s.add(*(s.mul(k, xj) for k, xj in zip(row, x))) for row in K]
-
-    def step(q, qd, cols):
+    def step(q, qd, z, cols):
         p = _with_columns(plant, varying, cols)
         links, a0 = fixed or _unrolled.link_data(p)
         err = [s.sub(qr[i], q[i]) for i in range(n)]
-        tau = law_tau(q, qd, [s.sub(a, b) for a, b in zip(gain(KP, err), gain(KD, qd))])
+        tau, z = law_step(q, qd, z, err)
         kin = _unrolled.kinematics(links, q, pin=pin_trig)
         M = _unrolled.crba(links, kin)
         nb = _unrolled.rnea(links, a0, kin, qd, [0.0] * n)
@@ -165,25 +236,28 @@ def _step_fn(plant, varying, law, kp, kd, q_ref, dt, pin_trig=True):
         qdd = _ldlt.ldlt_solve_scalars(M, [s.sub(s.sub(tau[i], f[i]), nb[i]) for i in range(n)])
         qd = [s.add(qd[i], s.mul(dt, qdd[i])) for i in range(n)]
         q = [s.add(q[i], s.mul(dt, qd[i])) for i in range(n)]
-        return q, qd, s.add(*(s.mul(e, e) for e in err))
+        return q, qd, z, s.add(*(s.mul(e, e) for e in err))
 
-    return step
+    return m, step
 
 
-def _horizon(step, q, qd, cols, steps, dt):
+def _horizon(law_step, q, qd, cols, steps, dt):
     """fori_loop over the horizon: (q, qd, ISE) after ``steps`` periods from lists q, qd
-    (``cols``: the plant's per-environment columns, constant over time)."""
+    (``law_step``: :func:`_step_fn`'s (m, step); the law's state starts at zero; ``cols``: the
+    plant's per-environment columns, constant over time)."""
+    m, step = law_step
     like = q[0]
 
     def arr(x):
         return x if not isinstance(x, float) else jnp.full(like.shape, x, like.dtype)
 
     def body(_, c):
-        q, qd, J = c
-        q, qd, e2 = step(list(q), list(qd), cols)
-        return tuple(map(arr, q)), tuple(map(arr, qd)), J + dt * arr(e2)
+        q, qd, z, J = c
+        q, qd, z, e2 = step(list(q), list(qd), list(z), cols)
+        return tuple(map(arr, q)), tuple(map(arr, qd)), tuple(map(arr, z)), J + dt * arr(e2)
 
-    q, qd, J = jax.lax.fori_loop(0, steps, body, (tuple(q), tuple(qd), like - like))
+    zero = like - like
+    q, qd, _, J = jax.lax.fori_loop(0, steps, body, (tuple(q), tuple(qd), (zero,) * m, zero))
     return list(q), list(qd), J
 
 
@@ -228,9 +302,12 @@ def _loop(step, q0, qd0, cols, steps, dt):
 def setpoint_rollout(plant, law, gains, q_ref, q0, qd0=None, *, dt: float, steps: int,
                      kernel: str = "auto", block: int = 128, interpret: bool = False):
     """(q_T (B, n), qd_T (B, n), ISE (B,)) of set-point regulation to ``q_ref`` from a batch
-    of initial states under ``law`` (module docstring): ``PD()``, ``PDGravity(model)`` or
-    ``ComputedTorque(model)`` of :mod:`robjax.control`, with ``gains`` a ``PDGains`` (kp, kd:
-    scalars, per-joint or full matrices) and ``model`` the controller's nominal chain.
+    of initial states under ``law`` (:func:`_controller`): ``PD()``, ``PDGravity(model)`` or
+    ``ComputedTorque(model)`` of :mod:`robjax.control` with ``gains`` a ``PDGains``, and
+    ``model`` the controller's nominal chain; or ``P()``, ``PI()``, ``PID()`` (torque
+    ``limit``, ``anti_windup``) with ``PGains``, ``PIGains``, ``PIDGains``; every gain a
+    scalar, per-joint or full matrix.  The law behaves as in ``simulate`` from rest at t = 0
+    (PID's integral action starts at zero).
 
     ``plant``: one chain for every environment, or a batched one (every leaf with a leading
     axis of length B, as :func:`robjax.uncertainty.sample` returns), a Monte Carlo over
@@ -250,8 +327,6 @@ def setpoint_rollout(plant, law, gains, q_ref, q0, qd0=None, *, dt: float, steps
         raise ValueError(f"block must be a positive power of two, got {block!r}")
     if not isinstance(plant, SerialChain):
         raise ValueError(f"plant must be a robjax.plants.SerialChain, got {type(plant).__name__}")
-    if not isinstance(gains, PDGains):
-        raise ValueError(f"gains must be a robjax.control.PDGains, got {type(gains).__name__}")
     q0 = jnp.asarray(q0)
     if q0.ndim != 2 or q0.shape[1] != plant.dof:
         raise ValueError(f"q0 must have shape (batch, {plant.dof}), got {q0.shape}")
@@ -262,7 +337,7 @@ def setpoint_rollout(plant, law, gains, q_ref, q0, qd0=None, *, dt: float, steps
         raise ValueError("plant: every leaf must be concrete (the kernel folds the plant in as constants)")
     plant, varying, cols = _split_plant(plant, q0.shape[0])
     use_pallas = kernel == "pallas" or (kernel == "auto" and jax.default_backend() == "gpu")
-    step = _step_fn(plant, varying, law, gains.kp, gains.kd, q_ref, float(dt), pin_trig=not use_pallas)
+    step = _step_fn(plant, varying, law, gains, q_ref, float(dt), pin_trig=not use_pallas)
     return _rollout(step, float(dt), steps, block, interpret, use_pallas, q0, qd0, jnp.asarray(cols, q0.dtype))
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from robjax import fused_rollout as fr
 from robjax import plants, uncertainty
-from robjax.control import PD, ComputedTorque, PDGains, PDGravity
+from robjax.control import PD, PI, PID, ComputedTorque, P, PDGains, PDGravity, PGains, PIDGains, PIGains, pid
 from robjax.simulate import simulate
 
 DT, T, B = 1e-3, 30, 8
@@ -141,6 +141,41 @@ def test_model_based_laws_against_a_fixed_model_equal_simulate(law_name):
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=f"{law_name} {kernel} {what}")
 
 
+PID_LAWS = {  # (law, gains) of the decentralized family; the torque limit binds from t = 0 (K_P e ~ 30 N m)
+    "PID": (PID(), PIDGains(np.full(2, 100.0), np.array([200.0, 100.0]), np.array([15.0, 25.0]))),
+    "PID clamping": (pid(limit=8.0, anti_windup="clamping"), PIDGains(100.0, np.array([200.0, 100.0]), 20.0)),
+    "PID back-calculation": (pid(limit=np.array([8.0, 3.0]), anti_windup="back_calculation"),
+                             PIDGains(np.array([[100.0, 5.0], [0.0, 80.0]]), 150.0, 20.0, np.array([5.0, 2.0]))),
+    "PI": (PI(), PIGains(100.0, 50.0)),
+    "P saturated": (P(limit=5.0), PGains(np.full(2, 100.0))),
+}
+
+
+@pytest.mark.parametrize("name", list(PID_LAWS))
+def test_pid_family_equals_simulate(name):
+    """P, PI and PID (lee-meen408 lecture 10) with saturation and both anti-windup schemes, on
+    the Monte Carlo batch: the integral action carried in the kernel (I_{k+1} = I_k + h r_k,
+    zero at t = 0) and the saturation equal simulate's PID core per sample, kernel and loop."""
+    batch, *_, qr, q0, qd0 = _monte_carlo_case()
+    law, gains = PID_LAWS[name]
+    qr_ = jnp.asarray(qr)
+
+    def one(l, plant, q, qd):
+        tr = simulate(plant, l, jax.tree.map(jnp.asarray, gains), lambda t: (qr_, 0 * qr_, 0 * qr_), (q, qd),
+                      dt=DT, steps=T + 1, integrator="euler")
+        return tr.q[-1], tr.qd[-1], jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
+
+    ref = jax.jit(jax.vmap(functools.partial(one, law)))(batch, q0, qd0)
+    if law.limit is not None:  # the limit changes the response: the saturated branch is exercised
+        free = jax.jit(jax.vmap(functools.partial(one, type(law)())))(batch, q0, qd0)
+        assert np.max(np.abs(np.asarray(free[2]) - np.asarray(ref[2]))) > 1e-3 * np.max(np.asarray(ref[2]))
+    for kernel in ("loop", "pallas"):
+        got = fr.setpoint_rollout(batch, law, gains, qr, q0, qd0, dt=DT, steps=T, kernel=kernel, block=4,
+                                  interpret=True)
+        for a, b, what in zip(got, ref, ("q_T", "qd_T", "ISE")):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=f"{name} {kernel} {what}")
+
+
 def test_computed_torque_with_the_exact_model_is_the_linear_error_recursion():
     """Computed torque whose model is the plant makes q'' = K_P e - K_D q' exactly, so the
     semi-implicit Euler rollout is the linear recursion qd+ = qd + h (K_P e - K_D qd),
@@ -166,8 +201,9 @@ def test_lowers_for_gpu_with_triton():
     exp = jax.export.export(f, platforms=["cuda"], disabled_checks=[
         jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(jnp.zeros((1024, 2), jnp.float32))
     assert "__gpu$xla.gpu.triton" in exp.mlir_module()
-    batch, kp, kd, qr, _, _ = _monte_carlo_case()  # with per-environment plant inputs
-    f = jax.jit(lambda q: fr.pd_setpoint_rollout(batch, kp, kd, qr, q, dt=DT, steps=1000, kernel="pallas"))
+    batch, kp, kd, qr, _, _ = _monte_carlo_case()  # with per-environment plant inputs, under saturated PID
+    law, gains = PID_LAWS["PID clamping"]
+    f = jax.jit(lambda q: fr.setpoint_rollout(batch, law, gains, qr, q, dt=DT, steps=1000, kernel="pallas"))
     exp = jax.export.export(f, platforms=["cuda"], disabled_checks=[
         jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(jnp.zeros((B, 2), jnp.float32))
     assert "__gpu$xla.gpu.triton" in exp.mlir_module()
@@ -217,3 +253,9 @@ def test_bad_input_names_the_argument():
         fr.setpoint_rollout(plant, ComputedTorque(plants.puma560()), PDGains(kp, kd), qr, q0, **kw)
     with pytest.raises(ValueError, match="gains"):
         fr.setpoint_rollout(plant, PD(), (kp, kd), qr, q0, **kw)
+    with pytest.raises(ValueError, match="gains must be a robjax.control.PIDGains for PID"):
+        fr.setpoint_rollout(plant, PID(), PDGains(kp, kd), qr, q0, **kw)
+    with pytest.raises(ValueError, match="ki must be finite"):
+        fr.setpoint_rollout(plant, PID(), PIDGains(kp, np.array([1.0, np.inf]), kd), qr, q0, **kw)
+    with pytest.raises(ValueError, match="law.limit must be concrete"):
+        jax.jit(lambda lim: fr.setpoint_rollout(plant, PID(limit=lim), PIDGains(kp, 1.0, kd), qr, q0, **kw))(5.0)
