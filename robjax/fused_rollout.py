@@ -1,4 +1,4 @@
-"""Whole-horizon rollout kernel: PD set-point regulation of a serial chain, every time step
+"""Whole-horizon rollout kernel: set-point regulation of a serial chain, every time step
 of every environment inside one GPU kernel (Pallas), the state kept on chip.
 
 ``simulate`` compiles one control period to a few fused kernels and launches them once per
@@ -16,23 +16,25 @@ same scalar code as the fast path) and semi-implicit Euler,
 
     qd_{k+1} = qd_k + h M^-1 (tau_k - n(q_k, qd_k)),   q_{k+1} = q_k + h qd_{k+1},
 
-with the integrated squared error ISE = h sum_k |q_r - q_k|^2 (k = 0 .. T-1).  Gains and
-reference are constants folded into the kernel (concrete values, as the fast path closes
-over them); the initial states are the batch, and so may the plant be: a batched plant
+with the integrated squared error ISE = h sum_k |q_r - q_k|^2 (k = 0 .. T-1).  The reference
+and concrete gains are constants folded into the kernel (as the fast path closes over them);
+the initial states are the batch, and so may the plant and the gains be: a batched plant
 (:func:`robjax.uncertainty.sample`) gives each environment its own masses, payload or
 friction, read per environment beside its state, while the leaves equal over the batch stay
-constants (zeros pruned).  No trajectory is recorded and no
+constants (zeros pruned); batched gains give each its own gain set (a gain grid, a
+population of candidates), and traced gains are read the same way.  No trajectory is recorded and no
 divergence guard is applied: it is the Monte Carlo throughput path, checked against
 ``simulate`` in the tests (tests/test_fused_rollout.py).
 
 :func:`pd_setpoint_rollout` runs the Pallas kernel on a GPU and the same step function as a
 plain ``fori_loop`` over the batch elsewhere (``kernel="auto"``); its gradient (``jax.grad``
-w.r.t. the initial states) is taken through the plain loop (``custom_vjp``).
+w.r.t. the initial states and traced gains) is taken through the plain loop (``custom_vjp``).
 """
 from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -75,10 +77,61 @@ PD_FAMILY = (PD, PDGravity, ComputedTorque)
 PID_FAMILY = (P, PI, PID)
 
 
+class _GainSlots(NamedTuple):
+    """A gain read per environment: its entries are the gain columns start, start + 1, ...
+    (a scalar, a per-joint (n,) or a full (n, n) gain, row-major)."""
+
+    start: int
+    shape: tuple
+
+
 def _gain_fn(name, v, n):
-    """x (n scalars) -> K x for a gain given as :func:`_gain_rows` accepts."""
-    K = _gain_rows(name, v, n)
-    return lambda x: [s.add(*(s.mul(k, xj) for k, xj in zip(row, x))) for row in K]
+    """(x (n scalars), g (the gain columns)) -> K x, for a gain given as :func:`_gain_rows`
+    accepts (folded in) or as :class:`_GainSlots` (read from g; off-diagonal zeros pruned)."""
+    slot = isinstance(v, _GainSlots)
+    if not slot:
+        K = _gain_rows(name, v, n)
+    elif v.shape == ():
+        K = [[v.start if i == j else 0.0 for j in range(n)] for i in range(n)]
+    elif v.shape == (n,):
+        K = [[v.start + i if i == j else 0.0 for j in range(n)] for i in range(n)]
+    else:
+        K = [[v.start + n * i + j for j in range(n)] for i in range(n)]
+
+    def apply(x, g):
+        rows = [[g[k] if slot and type(k) is int else k for k in row] for row in K]
+        return [s.add(*(s.mul(k, xj) for k, xj in zip(row, x))) for row in rows]
+
+    return apply
+
+
+def _gain_columns(gains, n, B, batched, dtype):
+    """(gains with each leaf read per environment replaced by :class:`_GainSlots`, their
+    columns (B, k)): a traced leaf (a gain under ``jit`` or being differentiated) is broadcast
+    to every environment, and with ``batched`` every other leaf but a 0-d one has a leading
+    axis of length B (one gain per environment); concrete shared leaves stay as they are
+    (folded in)."""
+    if not (isinstance(gains, tuple) and hasattr(gains, "_fields")):
+        return gains, jnp.zeros((B, 0), dtype)  # _controller names the wrong type
+    slots, cols, k = {}, [], 0
+    for name in gains._fields:
+        v = getattr(gains, name)
+        if v is None or is_concrete(v) and (not batched or np.ndim(v) == 0):
+            continue  # shared and concrete: folded in (a 0-d gain cannot carry a batch axis)
+        a = jnp.asarray(v, dtype)
+        if batched and (a.ndim == 0 or a.shape[0] != B):
+            raise ValueError(f"gains.{name}: batched_gains=True needs a leading axis of length batch = {B}, "
+                             f"got shape {a.shape}")
+        shape = a.shape[1:] if batched else a.shape
+        if shape not in ((), (n,), (n, n)):
+            raise ValueError(f"{name} must be a scalar, ({n},) or ({n}, {n}) per environment, got shape {shape}")
+        if is_concrete(a) and not np.all(np.isfinite(np.asarray(a))):
+            raise ValueError(f"{name} must be finite, got non-finite entries")
+        a = jnp.broadcast_to(a, (B,) + shape).reshape(B, -1)
+        slots[name] = _GainSlots(k, shape)
+        cols.append(a)
+        k += a.shape[1]
+    return gains._replace(**slots), (jnp.concatenate(cols, 1) if cols else jnp.zeros((B, 0), dtype))
 
 
 def _limit_constants(limit, n):
@@ -93,8 +146,9 @@ def _limit_constants(limit, n):
 
 
 def _controller(law, gains, n, dt, pin_trig):
-    """(m, law_step) with ``law_step(q, qd, z, e) -> (tau, z_next)`` on scalars, ``z`` the
-    law's m state scalars (zeros at t = 0) and e = q_r - q, for a set point (q_r' = q_r'' = 0):
+    """(m, law_step) with ``law_step(q, qd, z, e, g) -> (tau, z_next)`` on scalars, ``z`` the
+    law's m state scalars (zeros at t = 0), e = q_r - q for a set point (q_r' = q_r'' = 0) and
+    ``g`` the gain columns (:func:`_gain_columns`):
 
     * PD: tau = K_P e - K_D qd; PD + gravity adds the model's g^(q); computed torque
       tau = M^(q) (K_P e - K_D qd) + n^(q, qd) (the model's inverse dynamics, friction
@@ -113,8 +167,8 @@ def _controller(law, gains, n, dt, pin_trig):
     KP, KD = _gain_fn("kp", gains.kp, n), _gain_fn("kd", gains.kd, n)
     model_tau = _model_torque(law, n, pin_trig)
 
-    def law_step(q, qd, z, e):
-        return model_tau(q, qd, [s.sub(a, b) for a, b in zip(KP(e), KD(qd))]), z
+    def law_step(q, qd, z, e, g):
+        return model_tau(q, qd, [s.sub(a, b) for a, b in zip(KP(e, g), KD(qd, g))]), z
 
     return 0, law_step
 
@@ -156,18 +210,18 @@ def _pid_controller(law, gains, n, dt):
     wind = "none" if kind is P else law.anti_windup
     KB = _gain_fn("kb", gains.kb, n) if wind == "back_calculation" else None
 
-    def law_step(q, qd, z, e):
-        v = [s.add(a, b) for a, b in zip(KP(e), z)] if z else KP(e)
+    def law_step(q, qd, z, e, g):
+        v = [s.add(a, b) for a, b in zip(KP(e, g), z)] if z else KP(e, g)
         if KD is not None:
-            v = [s.sub(a, b) for a, b in zip(v, KD(qd))]
+            v = [s.sub(a, b) for a, b in zip(v, KD(qd, g))]
         u = v if lim is None else [jnp.clip(x, -L, L) for x, L in zip(v, lim)]
         if KI is None:
             return u, z
-        r = KI(e)
+        r = KI(e, g)
         if wind == "clamping":
             r = [jnp.where((jnp.abs(x) > L) & (ei * x > 0), 0.0, ri) for x, L, ei, ri in zip(v, lim, e, r)]
         elif wind == "back_calculation":
-            r = [s.add(ri, c) for ri, c in zip(r, KB([s.sub(a, b) for a, b in zip(u, v)]))]
+            r = [s.add(ri, c) for ri, c in zip(r, KB([s.sub(a, b) for a, b in zip(u, v)], g))]
         return u, [s.add(zi, s.mul(dt, ri)) for zi, ri in zip(z, r)]
 
     return (0 if KI is None else n), law_step
@@ -212,11 +266,12 @@ def _with_columns(plant, varying, cols):
     return dataclasses.replace(plant, **leaves)
 
 
-def _step_fn(plant, varying, law, gains, q_ref, dt, pin_trig=True):
+def _step_fn(plant, varying, n_plant_cols, law, gains, q_ref, dt, pin_trig=True):
     """(m, step) with ``step(q, qd, z, cols) -> (q, qd, z, |q_r - q|^2)``: one period on
     scalars (arrays of any one shape: a kernel block or the whole batch), ``z`` the law's m
     state scalars (:func:`_controller`); the plant's varying leaves (``varying``,
-    :func:`_split_plant`) are read from the columns, the rest are constants; ``pin_trig``: the
+    :func:`_split_plant`) are read from the first ``n_plant_cols`` columns, the gains' (their
+    :class:`_GainSlots`) from the rest, the others are constants; ``pin_trig``: the
     joint trig's pins (:func:`robjax.plants._unrolled.joint_trig`; off for a Pallas kernel:
     on a GPU they are optimisation barriers, which a kernel cannot lower)."""
     n = plant.dof
@@ -225,10 +280,10 @@ def _step_fn(plant, varying, law, gains, q_ref, dt, pin_trig=True):
     fixed = None if varying else _unrolled.link_data(plant)
 
     def step(q, qd, z, cols):
-        p = _with_columns(plant, varying, cols)
+        p = _with_columns(plant, varying, cols[:n_plant_cols])
         links, a0 = fixed or _unrolled.link_data(p)
         err = [s.sub(qr[i], q[i]) for i in range(n)]
-        tau, z = law_step(q, qd, z, err)
+        tau, z = law_step(q, qd, z, err, cols[n_plant_cols:])
         kin = _unrolled.kinematics(links, q, pin=pin_trig)
         M = _unrolled.crba(links, kin)
         nb = _unrolled.rnea(links, a0, kin, qd, [0.0] * n)
@@ -300,14 +355,19 @@ def _loop(step, q0, qd0, cols, steps, dt):
 
 
 def setpoint_rollout(plant, law, gains, q_ref, q0, qd0=None, *, dt: float, steps: int,
-                     kernel: str = "auto", block: int = 128, interpret: bool = False):
+                     batched_gains: bool = False, kernel: str = "auto", block: int = 128,
+                     interpret: bool = False):
     """(q_T (B, n), qd_T (B, n), ISE (B,)) of set-point regulation to ``q_ref`` from a batch
     of initial states under ``law`` (:func:`_controller`): ``PD()``, ``PDGravity(model)`` or
     ``ComputedTorque(model)`` of :mod:`robjax.control` with ``gains`` a ``PDGains``, and
     ``model`` the controller's nominal chain; or ``P()``, ``PI()``, ``PID()`` (torque
     ``limit``, ``anti_windup``) with ``PGains``, ``PIGains``, ``PIDGains``; every gain a
     scalar, per-joint or full matrix.  The law behaves as in ``simulate`` from rest at t = 0
-    (PID's integral action starts at zero).
+    (PID's integral action starts at zero).  Concrete gains are folded into the kernel;
+    traced ones (under ``jit``, or differentiated: the gradient w.r.t. the gains goes through
+    the plain loop) and, with ``batched_gains=True``, one set per environment (every gain
+    with a leading axis of length B: a gain grid, a population of candidates) are read per
+    environment, as the plant's varying leaves are.
 
     ``plant``: one chain for every environment, or a batched one (every leaf with a leading
     axis of length B, as :func:`robjax.uncertainty.sample` returns), a Monte Carlo over
@@ -335,17 +395,23 @@ def setpoint_rollout(plant, law, gains, q_ref, q0, qd0=None, *, dt: float, steps
         raise ValueError(f"qd0 must have the shape of q0 {q0.shape}, got {qd0.shape}")
     if not all(is_concrete(x) for x in jax.tree.leaves(plant)):
         raise ValueError("plant: every leaf must be concrete (the kernel folds the plant in as constants)")
-    plant, varying, cols = _split_plant(plant, q0.shape[0])
+    if not isinstance(batched_gains, bool):
+        raise ValueError(f"batched_gains must be a bool, got {batched_gains!r}")
+    B = q0.shape[0]
+    plant, varying, plant_cols = _split_plant(plant, B)
+    gains, gain_cols = _gain_columns(gains, plant.dof, B, batched_gains, q0.dtype)
     use_pallas = kernel == "pallas" or (kernel == "auto" and jax.default_backend() == "gpu")
-    step = _step_fn(plant, varying, law, gains, q_ref, float(dt), pin_trig=not use_pallas)
-    return _rollout(step, float(dt), steps, block, interpret, use_pallas, q0, qd0, jnp.asarray(cols, q0.dtype))
+    step = _step_fn(plant, varying, plant_cols.shape[1], law, gains, q_ref, float(dt), pin_trig=not use_pallas)
+    cols = jnp.concatenate([jnp.asarray(plant_cols, q0.dtype), gain_cols], 1)
+    return _rollout(step, float(dt), steps, block, interpret, use_pallas, q0, qd0, cols)
 
 
 def pd_setpoint_rollout(plant, kp, kd, q_ref, q0, qd0=None, *, dt: float, steps: int,
-                        kernel: str = "auto", block: int = 128, interpret: bool = False):
+                        batched_gains: bool = False, kernel: str = "auto", block: int = 128,
+                        interpret: bool = False):
     """:func:`setpoint_rollout` under independent-joint PD, tau = K_P (q_r - q) - K_D qd."""
-    return setpoint_rollout(plant, PD(), PDGains(kp, kd), q_ref, q0, qd0, dt=dt, steps=steps, kernel=kernel,
-                            block=block, interpret=interpret)
+    return setpoint_rollout(plant, PD(), PDGains(kp, kd), q_ref, q0, qd0, dt=dt, steps=steps,
+                            batched_gains=batched_gains, kernel=kernel, block=block, interpret=interpret)
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1, 2, 3, 4, 5))

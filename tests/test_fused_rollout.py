@@ -176,6 +176,48 @@ def test_pid_family_equals_simulate(name):
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=f"{name} {kernel} {what}")
 
 
+def test_gains_per_environment_and_traced_gains():
+    """One gain set per environment (batched_gains: a grid, a population) equals simulate
+    with each environment's gains; traced gains (jit) equal folded ones; the gradient w.r.t.
+    the gains, through the kernel's custom VJP, equals simulate's and central differences."""
+    plant, _, _, qr, q0, qd0 = _case("planar2")
+    law = pid(limit=8.0, anti_windup="back_calculation")
+    grid = PIDGains(np.linspace(50.0, 150.0, B)[:, None] * np.ones(2), np.linspace(10.0, 200.0, B),
+                    np.tile(np.array([[15.0, 1.0], [0.0, 25.0]]), (B, 1, 1)), 2.0)  # kb shared
+    qr_ = jnp.asarray(qr)
+
+    def one(g, q, qd):
+        tr = simulate(plant, law, g, lambda t: (qr_, 0 * qr_, 0 * qr_), (q, qd), dt=DT, steps=T + 1,
+                      integrator="euler")
+        return tr.q[-1], tr.qd[-1], jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
+
+    ref = jax.jit(jax.vmap(one, in_axes=(PIDGains(0, 0, 0, None), 0, 0)))(jax.tree.map(jnp.asarray, grid), q0, qd0)
+    for kernel in ("loop", "pallas"):
+        got = fr.setpoint_rollout(plant, law, grid, qr, q0, qd0, dt=DT, steps=T, batched_gains=True, kernel=kernel,
+                                  block=4, interpret=True)
+        for a, b, what in zip(got, ref, ("q_T", "qd_T", "ISE")):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=f"{kernel} {what}")
+
+    g0 = PIDGains(jnp.array([100.0, 80.0]), jnp.array(50.0), jnp.array([15.0, 25.0]), jnp.array(2.0))
+
+    def loss(g, kernel="pallas"):
+        return jnp.sum(fr.setpoint_rollout(plant, law, g, qr, q0, qd0, dt=DT, steps=T, kernel=kernel, block=4,
+                                           interpret=True)[2])
+
+    folded = loss(jax.tree.map(np.asarray, g0), "loop")
+    np.testing.assert_allclose(jax.jit(loss)(g0), folded, rtol=1e-13)
+    grad = jax.grad(loss)(g0)
+    want = jax.grad(lambda g: jnp.sum(jax.vmap(lambda q, qd: one(g, q, qd)[2])(q0, qd0)))(g0)
+    for a, b in zip(grad, want):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-15)
+    h = 1e-3
+    fd = (loss(g0._replace(kd=g0.kd.at[1].add(h)), "loop") - loss(g0._replace(kd=g0.kd.at[1].add(-h)), "loop")) / (2 * h)
+    np.testing.assert_allclose(grad.kd[1], fd, rtol=1e-6)
+    assert abs(float(grad.kd[1])) > 1e-7
+    vm = jax.vmap(lambda s: loss(g0._replace(kp=s * g0.kp), "loop"))(jnp.array([1.0, 1.5]))
+    np.testing.assert_allclose(vm[1], loss(g0._replace(kp=1.5 * g0.kp), "loop"), rtol=1e-12)
+
+
 def test_computed_torque_with_the_exact_model_is_the_linear_error_recursion():
     """Computed torque whose model is the plant makes q'' = K_P e - K_D q' exactly, so the
     semi-implicit Euler rollout is the linear recursion qd+ = qd + h (K_P e - K_D qd),
@@ -257,5 +299,9 @@ def test_bad_input_names_the_argument():
         fr.setpoint_rollout(plant, PID(), PDGains(kp, kd), qr, q0, **kw)
     with pytest.raises(ValueError, match="ki must be finite"):
         fr.setpoint_rollout(plant, PID(), PIDGains(kp, np.array([1.0, np.inf]), kd), qr, q0, **kw)
+    with pytest.raises(ValueError, match="gains.kd: batched_gains=True needs a leading axis of length batch = 8"):
+        fr.setpoint_rollout(plant, PD(), PDGains(np.ones((B, 2)), kd), qr, q0, batched_gains=True, **kw)
+    with pytest.raises(ValueError, match="batched_gains must be a bool"):
+        fr.setpoint_rollout(plant, PD(), PDGains(kp, kd), qr, q0, batched_gains="yes", **kw)
     with pytest.raises(ValueError, match="law.limit must be concrete"):
         jax.jit(lambda lim: fr.setpoint_rollout(plant, PID(limit=lim), PIDGains(kp, 1.0, kd), qr, q0, **kw))(5.0)
