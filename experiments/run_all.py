@@ -41,7 +41,7 @@ from _common import ROOT, write_json  # noqa: E402
 
 OUT_ROOT = os.path.join(HERE, "out")
 # the experiments of the README, in the order they are run; others found are run after them
-EXPECTED = ("seed_loops", "melchiorri", "taghirad", "rx60_paper", "cartesian_parallel", "puma_montecarlo",
+EXPECTED = ("seed_loops", "pid_stability_map", "melchiorri", "taghirad", "rx60_paper", "cartesian_parallel", "puma_montecarlo",
             "gradient_vs_gradient_free", "learning_puma", "tune_robust", "tune_textbook")
 HELPERS = ("gpu_hlo_dump", "sharding_overhead", "fit_rx60", "checkpoint_memory", "reverse_profile")
 QUICK_FLAGS = ("--quick", "--small")
