@@ -38,12 +38,14 @@
 #                                                      (gpu_montecarlo_kernel.py: PD, computed torque; against
 #                                                      simulate and MJX), the gradients at GPU barriers from 4 joints,
 #                                                      then the GPU tests not yet run on a card (~450 s)
+#   bash experiments/gpu_session.sh OUT_DIR pidmap     the PID Routh map (pid_stability_map.py: 16384 gain pairs in one
+#                                                      kernel call), then gpu_montecarlo_kernel.py with its PID rows (~250 s)
 #   bash experiments/gpu_session.sh OUT_DIR install    the wheels and the checks only
 set -u
 OUT=${1:?usage: gpu_session.sh OUT_DIR [followup]}
 MODE=${2:-all}
 case "$MODE" in  # an unknown mode must not fall through to the ~420 s "all"
-  all|followup|fused|gradients|gradients_short|refresh|minimal|batchprobe|compact|pinab|pindof|loops|montecarlo|verify|install) ;;
+  all|followup|fused|gradients|gradients_short|refresh|minimal|batchprobe|compact|pinab|pindof|loops|montecarlo|pidmap|verify|install) ;;
   *) echo "gpu_session.sh: unknown mode '$MODE'" >&2; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
@@ -82,6 +84,9 @@ elif [ "$MODE" = montecarlo ]; then
     "tests/test_fast_paths.py::test_gradients_match_reference[rx60]" tests/test_fast_paths.py::test_vmap_over_plants_and_float32 \
     "tests/test_tuning.py::test_forward_mode_gradient_equals_reverse_mode" \
     tests/test_fast_paths.py::test_forward_dynamics_second_derivatives_match_reference
+elif [ "$MODE" = pidmap ]; then
+  timeout 150 python3 experiments/pid_stability_map.py --out "$OUT/pid_stability_map" 2>&1 | grep -v -i warn | tee "$OUT/pid_stability_map.txt"
+  timeout 200 python3 experiments/gpu_montecarlo_kernel.py "$OUT" 2>&1 | grep -v -i warn | tee "$OUT/gpu_montecarlo_kernel.txt"
 elif [ "$MODE" = pinab ]; then
   timeout 400 python3 experiments/gpu_pin_ab.py "$OUT" 2>&1 | grep -v -i warn | tee "$OUT/gpu_pin_ab.txt"
 elif [ "$MODE" = minimal ]; then

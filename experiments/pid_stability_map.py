@@ -141,7 +141,9 @@ def run(out, n_kp, n_ki, T):
     # squared error over the windows [N/3, 2N/3) and [2N/3, N): for the slowest mode their
     # ratio is ρ^(2N/3), so ln(W2 / W1) / (2 h N / 3) estimates its decay rate ln(ρ) / h
     w1, w2 = ise2 - ise1, ise3 - ise2
-    decayed = np.isfinite(ise3) & (w1 <= 1e-13 * ise3) & (w2 <= 1e-13 * ise3)  # below rounding: gone
+    # a window below 1e-9 of the total is a difference of nearly equal sums (resolved to ~1e-16
+    # of the total): the error has decayed past what the windows resolve, a stable point
+    decayed = np.isfinite(ise3) & (w2 <= 1e-9 * ise3)
     with np.errstate(divide="ignore", invalid="ignore"):
         log_ratio = np.where(decayed, -np.inf, np.log(w2 / w1))
     log_ratio = np.where(np.isfinite(ise3), log_ratio, np.inf)
@@ -196,9 +198,10 @@ def run(out, n_kp, n_ki, T):
 
     ex = int(np.argmin(np.abs(kp_axis - KP_EX)))
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
-    img = np.clip(sigma_sim, -20.0, 20.0).reshape(n_ki, n_kp)
-    h = ax.pcolormesh(kp_axis, ki_axis, img, cmap="coolwarm", shading="nearest", vmin=-20, vmax=20)
-    fig.colorbar(h, ax=ax, label=r"decay rate by rollouts, $\ln(W_2/W_1)/(2hN/3)$ [1/s]")
+    img = np.ma.masked_invalid(np.where(decayed, np.nan, np.clip(sigma_sim, -2.0, 2.0))).reshape(n_ki, n_kp)
+    h = ax.pcolormesh(kp_axis, ki_axis, img, cmap="coolwarm", shading="nearest", vmin=-2, vmax=2)
+    fig.colorbar(h, ax=ax, label=r"growth rate by rollouts, $\ln(W_2/W_1)/(2hN/3)$ [1/s]"
+                 "\n(white: decayed past the windows' resolution)")
     ax.plot(kp_axis, edge_routh, "k--", lw=1.2, label=r"Routh: $K_I = (b + K_D) K_P / M$")
     ax.plot(kp_axis, edge_disc, color="C2", lw=1.0, label=r"discrete loop: $\rho(A) = 1$")
     ax.plot(kp_axis[inside], edge_sim[inside], "k.", ms=3, label="rollouts: sign change")
@@ -230,7 +233,7 @@ def _table(r) -> str:
          f"{r['steps']} steps of 1 ms ({r['kernel']}) |",
          f"| classified (window ratio ρ^(2N/3) not within 5 % of 1: {r['marginal']} left out; windows "
          f"hold >= 2 periods of the slowest mode: {r['slow']} more left out) | {r['counted']} of {r['points']} "
-         f"({r['decayed']} decayed below rounding) |",
+         f"({r['decayed']} decayed past the windows' resolution) |",
          f"| agree with the discrete loop's ρ(A) < 1 | {r['agree_discrete']} of {r['counted']} |",
          f"| agree with Routh 0 < K_I < (b + K_D) K_P / M | {r['agree_routh']} of {r['counted']} |",
          f"| grid points where Routh and ρ(A) < 1 differ | {r['routh_vs_discrete']} |",

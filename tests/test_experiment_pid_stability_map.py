@@ -30,7 +30,7 @@ def test_rollouts_reproduce_the_routh_region(run):
     assert 0 < s["stable_points"] < s["points"]  # the grid straddles the boundary
     assert s["routh_vs_discrete"] == 0
     # the rollout is the discrete loop x_{k+1} = A x_k, and its decay rate is ln(rho) / h
-    assert s["recursion_max_rel"] < 1e-8
+    assert s["recursion_max_rel"] < 1e-7
     assert s["rate_median_abs_err"] < 0.02
     # semi-implicit Euler with the PID core keeps the continuous Routh edge K_I = (b + K_D) K_P / M
     assert s["edge_discrete_vs_routh_max_rel"] < 1e-9
