@@ -1,6 +1,6 @@
 """The whole-horizon kernel on a Monte Carlo of plants on a GPU (issue 13, session 27): each
 environment its own link masses, payload and viscous friction (``bench.monte_carlo_spec``),
-PD, PID and computed torque against the nominal model, float64, batch 16384, 200 steps; each row
+PD, PID and computed torque against the nominal model (computed torque also tracking a quintic), float64, batch 16384, 200 steps; each row
 against ``simulate`` on the same plants (vmapped, timed in alternation) and, for the Pallas
 kernel, the largest relative ISE difference from the same step as a plain XLA loop; then MJX
 on the nominal plant (PD) in the same process.  Rows as :func:`robjax.bench.measure_fused`.
@@ -18,7 +18,8 @@ import jax  # noqa: E402
 
 from robjax import bench  # noqa: E402
 
-CASES = (("puma560", "PD"), ("puma560", "CT"), ("puma560", "PID"), ("planar2", "PD"))
+CASES = (("puma560", "PD", "setpoint"), ("puma560", "CT", "setpoint"), ("puma560", "PID", "setpoint"),
+         ("puma560", "CT", "quintic"), ("planar2", "PD", "setpoint"))
 B, STEPS = 16384, 200
 
 
@@ -30,10 +31,10 @@ def main(out):
     def save():
         bench._atomic_write(os.path.join(out, "gpu_montecarlo_kernel.json"), json.dumps(res, indent=1))
 
-    for robot, law in CASES:
-        r = bench.measure_fused(robot, "float64", B, STEPS, 2, "monte_carlo", law)
+    for robot, law, reference in CASES:
+        r = bench.measure_fused(robot, "float64", B, STEPS, 2, "monte_carlo", law, reference)
         res["fused"].append(r)
-        print(f"{robot} {law} Monte Carlo B={B}: kernel {r['env_steps_per_s']:.3g} env-steps/s, simulate "
+        print(f"{robot} {law} {reference} Monte Carlo B={B}: kernel {r['env_steps_per_s']:.3g} env-steps/s, simulate "
               f"{r['simulate_env_steps_per_s']:.3g} ({r['env_steps_per_s'] / r['simulate_env_steps_per_s']:.1f}x), "
               f"max rel ISE diff vs loop {r.get('max_rel_diff_vs_loop', float('nan')):.1e}, first {r['first_call_s']:.1f} s",
               flush=True)
@@ -41,7 +42,7 @@ def main(out):
     for robot in ("puma560", "planar2"):
         m = bench.measure_mjx(robot, "float64", B, STEPS, 2)
         res["mjx"].append(m)
-        k = bench._find(res["fused"], robot=robot, law="PD")
+        k = bench._find(res["fused"], robot=robot, law="PD", reference="setpoint")
         print(f"MJX {robot} nominal PD B={B}: {m['env_steps_per_s']:.3g} env-steps/s; kernel Monte Carlo / MJX "
               f"{k['env_steps_per_s'] / m['env_steps_per_s']:.1f}", flush=True)
         save()

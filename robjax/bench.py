@@ -59,7 +59,8 @@ def config(quick: bool, platform_name: str) -> dict:
             memory_horizons=[20], checkpoint_every=10, compile_steps=20, compile_plain=False,
             hand_batches=[16], hand_steps=20, extra=[], profile_batches=[16],
             fused_cases=[("planar2", "float32", 16, 20), ("planar2", "float32", 16, 20, "monte_carlo", "CT"),
-                         ("planar2", "float32", 16, 20, "monte_carlo", "PID")],
+                         ("planar2", "float32", 16, 20, "monte_carlo", "PID"),
+                         ("planar2", "float32", 16, 20, "monte_carlo", "CT", "quintic")],
             unroll_cases=[("planar2", 16, 20, (1, 4))],
         )
     gpu = platform_name != "cpu"
@@ -87,10 +88,12 @@ def config(quick: bool, platform_name: str) -> dict:
                      + [(r, "float64", B, 200) for r in ("planar2", "puma560") for B in (1024, 16384)]
                      + [(r, "float64", 16384, 200, "monte_carlo") for r in ("planar2", "puma560")]
                      + [("puma560", dt, 16384, 200, "monte_carlo", law) for dt in ("float32", "float64")
-                        for law in ("CT", "PID")]) if gpu else
+                        for law in ("CT", "PID")] + [("puma560", "float64", 16384, 200, "monte_carlo", "CT", "quintic")])
+                    if gpu else
                     [("planar2", "float32", 16, 200), ("planar2", "float32", 1024, 1000), ("planar2", "float32", 4096, 200),
                      ("puma560", "float32", 4096, 200)] + [(r, "float64", B, 200) for r in ("planar2", "puma560") for B in (16, 256)]
-                    + [("puma560", "float64", 256, 200, "monte_carlo", law) for law in ("PD", "CT", "PID")],
+                    + [("puma560", "float64", 256, 200, "monte_carlo", law) for law in ("PD", "CT", "PID")]
+                    + [("puma560", "float64", 256, 200, "monte_carlo", "CT", "quintic")],
         # kernels per step and launch cost; scan unrolling (XLA may fuse across unrolled steps)
         profile_batches=[1, 1024] if gpu else [16],
         unroll_cases=[("hand", 1024, 1000, (1, 10, 50)), ("planar2", 1024, 1000, (1, 10, 50)),
@@ -426,14 +429,16 @@ def monte_carlo_spec():
     return u.Spec((u.scale("mass", 0.8, 1.2), u.set_uniform("payload_mass", 0.0, 2.0), u.scale("viscous", 0.5, 1.5)))
 
 
-def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_name="PD"):
+def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_name="PD", reference="setpoint"):
     """:func:`robjax.fused_rollout.setpoint_rollout` (the whole-horizon kernel on a GPU, its
     plain loop elsewhere) on the bench's closed loop: ``law_name`` (PD, PID with ki = 10, or
     computed torque "CT" with the nominal plant as its model; kp = 100, kd = 20) to the set
     point, Euler, dt;
     ``plants="monte_carlo"``: each environment its own plant (:func:`monte_carlo_spec`),
     then also ``simulate`` on the same plants and law (:func:`robjax.uncertainty.vmap_samples`,
-    and a plain vmap over every plant leaf), timed in alternation."""
+    and a plain vmap over every plant leaf), timed in alternation; ``reference="quintic"``:
+    tracking a quintic from 0 to the set point over the horizon instead (the kernel reads
+    its tables per step)."""
     import jax
     import jax.numpy as jnp
 
@@ -450,15 +455,22 @@ def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_na
     if law_name == "PID":
         gains = PIDGains(gains.kp, np.full(n, 10.0), gains.kd)  # _law's
     qr, ref = _setpoint(n, dtype)
+    target = np.asarray(qr)
+    if reference == "quintic":
+        from robjax import trajectory
+
+        ref = trajectory.quintic(jnp.zeros(n, dtype), qr, steps * DT)
+        target = ref
     kernel = "pallas" if jax.default_backend() == "gpu" else "loop"
 
     def ise(kind):
         return jax.jit(lambda q0: fused_rollout.setpoint_rollout(
-            plant, law, gains, np.asarray(qr), q0, dt=DT, steps=steps, kernel=kind)[2])
+            plant, law, gains, target, q0, dt=DT, steps=steps, kernel=kind)[2])
 
     q0 = _q0(B, n, dtype)
     f = ise(kernel)
-    out = dict(robot=robot, dtype=dtype_name, batch=B, steps=steps, kernel=kernel, plants=plants, law=law_name)
+    out = dict(robot=robot, dtype=dtype_name, batch=B, steps=steps, kernel=kernel, plants=plants, law=law_name,
+               reference=reference)
     if plants == "monte_carlo":
         g = jax.tree.map(lambda x: jnp.asarray(x, dtype), gains)
 
@@ -924,15 +936,16 @@ def markdown(res: dict) -> str:
               "| --- | --- | ---: | ---: | ---: | ---: |"]
     for r in res["mjx"]:
         lines.append(f"| {r['robot']} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['env_steps_per_s']:.3g} | {r['first_call_s']:.2f} |")
-    lines += ["", "## Whole-horizon kernel (robjax.fused_rollout, set point)", "",
+    lines += ["", "## Whole-horizon kernel (robjax.fused_rollout)", "",
               "Plants: `nominal` (one plant) or `monte_carlo` (each environment its own: link masses x U(0.8, 1.2), "
-              "payload U(0, 2) kg, viscous friction x U(0.5, 1.5); `bench.monte_carlo_spec`).", "",
-              "| robot | law | dtype | batch | steps | kernel | plants | env-steps/s | simulate, same plants (vmap_samples) | simulate, every leaf batched | run s | first call s | ISE vs plain loop (max rel) |",
-              "| --- | --- | --- | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+              "payload U(0, 2) kg, viscous friction x U(0.5, 1.5); `bench.monte_carlo_spec`). Reference: `setpoint`, or "
+              "`quintic` (tracking a quintic from 0 to the set point over the horizon).", "",
+              "| robot | law | reference | dtype | batch | steps | kernel | plants | env-steps/s | simulate, same plants (vmap_samples) | simulate, every leaf batched | run s | first call s | ISE vs plain loop (max rel) |",
+              "| --- | --- | --- | --- | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in res.get("fused", []):
         diff = r.get("max_rel_diff_vs_loop")
         sim, plain = (r.get(k) for k in ("simulate_env_steps_per_s", "simulate_every_leaf_batched_env_steps_per_s"))
-        lines.append(f"| {r['robot']} | {r.get('law', 'PD')} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['kernel']} | "
+        lines.append(f"| {r['robot']} | {r.get('law', 'PD')} | {r.get('reference', 'setpoint')} | {r['dtype']} | {r['batch']} | {r['steps']} | {r['kernel']} | "
                      f"{r.get('plants', 'nominal')} | {r['env_steps_per_s']:.3g} | {'' if sim is None else f'{sim:.3g}'} | "
                      f"{'' if plain is None else f'{plain:.3g}'} | "
                      f"{r['run_s']:.3g} | {r['first_call_s']:.2f} | "
@@ -1233,8 +1246,9 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
     if "fused" in sections:
         for robot, dt, B, T, *mc in cfg["fused_cases"]:
             kind, law = (mc[0] if mc else "nominal"), (mc[1] if len(mc) > 1 else "PD")  # optional 5th, 6th
-            r = attempt(f"fused {robot} {law} {dt} {B} T={T} {kind}",
-                        lambda: measure_fused(robot, dt, B, T, cfg["repeats"], kind, law))
+            target = mc[2] if len(mc) > 2 else "setpoint"  # and 7th
+            r = attempt(f"fused {robot} {law} {dt} {B} T={T} {kind} {target}",
+                        lambda: measure_fused(robot, dt, B, T, cfg["repeats"], kind, law, target))
             if r:
                 res["fused"].append(r)
                 sim = f", simulate {r['simulate_env_steps_per_s']:.3g}" if "simulate_env_steps_per_s" in r else ""

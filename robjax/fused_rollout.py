@@ -1,4 +1,4 @@
-"""Whole-horizon rollout kernel: set-point regulation of a serial chain, every time step
+"""Whole-horizon rollout kernel: set-point regulation or trajectory tracking of a serial chain, every time step
 of every environment inside one GPU kernel (Pallas), the state kept on chip.
 
 ``simulate`` compiles one control period to a few fused kernels and launches them once per
@@ -9,8 +9,9 @@ holding ``block`` environments' joint positions and velocities in registers, wri
 once at the end.
 
 The closed loop is the bench's (``robjax.bench``): PD on the true state to a constant
-reference, tau = K_P (q_r - q) - K_D qd (or PD + gravity, computed torque, P, PI, PID with
-saturation and anti-windup: :func:`_controller`), the chain's friction, forward dynamics by the
+reference, tau = K_P (q_r - q) - K_D qd (or PD + gravity, PD + feedforward, computed torque,
+P, PI, PID with saturation and anti-windup: :func:`_controller`; or a reference trajectory,
+whose values at the control instants are tables every environment reads per step), the chain's friction, forward dynamics by the
 unrolled CRBA + RNEA + LDL^T (:mod:`robjax.plants._unrolled`, :mod:`robjax._ldlt`, the
 same scalar code as the fast path) and semi-implicit Euler,
 
@@ -43,7 +44,8 @@ import numpy as np
 from robjax import _ldlt
 from robjax import _scalar as s
 from robjax._checks import first_if_same_in_every_sample, is_concrete
-from robjax.control import P, PD, PI, PID, ComputedTorque, PDGains, PDGravity, PGains, PIDGains, PIGains
+from robjax.control import (P, PD, PI, PID, ComputedTorque, PDFeedforward, PDGains, PDGravity, PGains, PIDGains,
+                            PIGains)
 from robjax.plants import _unrolled
 from robjax.plants.chain import SerialChain
 
@@ -69,11 +71,37 @@ def _reference_constants(q_ref, n):
         raise ValueError("q_ref must be concrete (folded into the kernel), got a tracer")
     a = np.asarray(q_ref, np.float64)
     if a.ndim > 1 or a.ndim == 1 and a.shape != (n,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"q_ref must be a finite scalar or ({n},) set point, got {a}")
+        raise ValueError(f"q_ref must be a finite scalar or ({n},) set point, or a reference t -> (q, qd, qdd), "
+                         f"got {a}")
     return [float(x) for x in np.broadcast_to(a, (n,))]
 
 
-PD_FAMILY = (PD, PDGravity, ComputedTorque)
+def _reference_tables(reference, law, n, steps, dt, dtype):
+    """The reference's (q_d, qd_d, qdd_d) at the control instants t_k = k h (k < steps, as
+    ``simulate`` evaluates it), and for PD + feedforward the model's inverse dynamics along
+    it: a list of (steps,) arrays, 3n (4n), read per time step inside the kernel."""
+    from robjax import dynamics
+    from robjax.simulate import check_reference, period_times, reference_at
+
+    check_reference(reference, n, dtype)
+    r = jax.vmap(lambda t: reference_at(reference, t, n, dtype))(period_times(steps, dt, 1))
+    cols = [r.q, r.qd, r.qdd]
+    if isinstance(law, PDFeedforward):
+        cols.append(jax.vmap(lambda a, b, c: dynamics.inverse_dynamics(law.model, a, b, c))(r.q, r.qd, r.qdd)
+                    .astype(dtype))
+    return [c[:, i] for c in cols for i in range(n)]
+
+
+def _set_point_feedforward(law, qr, n):
+    """PD + feedforward's tau_ff at a set point, the model's inverse dynamics at (q_r, 0, 0)
+    (gravity; Coulomb friction at rest is zero), as Python floats."""
+    from robjax import dynamics
+
+    z = np.zeros(n)
+    return [float(x) for x in np.asarray(dynamics.inverse_dynamics(law.model, np.asarray(qr), z, z), np.float64)]
+
+
+PD_FAMILY = (PD, PDGravity, PDFeedforward, ComputedTorque)
 PID_FAMILY = (P, PI, PID)
 
 
@@ -146,46 +174,56 @@ def _limit_constants(limit, n):
 
 
 def _controller(law, gains, n, dt, pin_trig):
-    """(m, law_step) with ``law_step(q, qd, z, e, g) -> (tau, z_next)`` on scalars, ``z`` the
-    law's m state scalars (zeros at t = 0), e = q_r - q for a set point (q_r' = q_r'' = 0) and
-    ``g`` the gain columns (:func:`_gain_columns`):
+    """(m, law_step) with ``law_step(q, qd, z, r, g) -> (tau, z_next)`` on scalars, ``z`` the
+    law's m state scalars (zeros at t = 0), ``r`` the reference now (q_d, qd_d, qdd_d and
+    PD + feedforward's tau_ff, lists of n scalars) and ``g`` the gain columns
+    (:func:`_gain_columns`); e = q_d - q, e' = qd_d - qd:
 
-    * PD: tau = K_P e - K_D qd; PD + gravity adds the model's g^(q); computed torque
-      tau = M^(q) (K_P e - K_D qd) + n^(q, qd) (the model's inverse dynamics, friction
-      included), as :mod:`robjax.control.centralized`;
-    * P, PI, PID (:mod:`robjax.control._pid`, lee-meen408 lecture 10): v = K_P e + I - K_D qd,
+    * PD: tau = K_P e + K_D e'; PD + gravity adds the model's g^(q); PD + feedforward the
+      model's inverse dynamics along the reference; computed torque
+      tau = M^(q) (qdd_d + K_P e + K_D e') + n^(q, qd) (the model's inverse dynamics,
+      friction included), as :mod:`robjax.control.centralized`;
+    * P, PI, PID (:mod:`robjax.control._pid`, lee-meen408 lecture 10): v = K_P e + I + K_D e_D
+      (e_D = e', or -qd with ``derivative="measurement"``),
       tau = sat(v), and the integral action I_{k+1} = I_k + h r_k with r_k = K_I e_k,
       0 while clamped (``anti_windup="clamping"``: |v| > limit and e v > 0), or
       K_I e_k + K_b (tau_k - v_k) (``"back_calculation"``); m = n (I), 0 for P."""
     if isinstance(law, PID_FAMILY):
         return _pid_controller(law, gains, n, dt)
     if not isinstance(law, PD_FAMILY):
-        raise ValueError("law must be PD(), PDGravity(model), ComputedTorque(model), P(), PI() or PID() "
-                         f"of robjax.control, got {type(law).__name__}")
+        raise ValueError("law must be PD(), PDGravity(model), PDFeedforward(model), ComputedTorque(model), P(), "
+                         f"PI() or PID() of robjax.control, got {type(law).__name__}")
     if not isinstance(gains, PDGains):
         raise ValueError(f"gains must be a robjax.control.PDGains for {type(law).__name__}, got {type(gains).__name__}")
     KP, KD = _gain_fn("kp", gains.kp, n), _gain_fn("kd", gains.kd, n)
     model_tau = _model_torque(law, n, pin_trig)
 
-    def law_step(q, qd, z, e, g):
-        return model_tau(q, qd, [s.sub(a, b) for a, b in zip(KP(e, g), KD(qd, g))]), z
+    def law_step(q, qd, z, r, g):
+        qr, qdr, qddr, ff = r
+        e = [s.sub(a, b) for a, b in zip(qr, q)]
+        ed = [s.sub(a, b) for a, b in zip(qdr, qd)]
+        v = [s.add(a, b) for a, b in zip(KP(e, g), KD(ed, g))]
+        if isinstance(law, ComputedTorque):
+            v = [s.add(a, b) for a, b in zip(qddr, v)]
+        if isinstance(law, PDFeedforward):
+            return [s.add(a, b) for a, b in zip(ff, v)], z
+        return model_tau(q, qd, v), z
 
     return 0, law_step
 
 
 def _model_torque(law, n, pin_trig):
-    """(q, qd, v = K_P e - K_D qd) -> tau as scalars, the PD family's model-based part: PD adds
-    nothing; PD + gravity tau = g^(q) + v; computed torque tau = M^(q) v + n^(q, qd)."""
+    """(q, qd, v) -> tau as scalars, the PD family's model-based part (:func:`_controller`): PD
+    and PD + feedforward (whose tau_ff is a reference table) add nothing; PD + gravity
+    tau = g^(q) + v; computed torque tau = M^(q) v + n^(q, qd)."""
     if type(law) is PD:
         return lambda q, qd, v: v
-    model = law.model
-    if not isinstance(model, SerialChain) or model.dof != n or np.ndim(model.mass) != 1:
-        raise ValueError(f"law.model must be one robjax.plants.SerialChain of {n} joints (the controller's "
-                         f"nominal model), got {type(model).__name__}")
-    if not all(is_concrete(x) for x in jax.tree.leaves(model)):
-        raise ValueError("law.model: every leaf must be concrete (folded into the kernel)")
-    links, a0 = _unrolled.link_data(model)
+    _check_model(law, n)
+    if isinstance(law, PDFeedforward):
+        return lambda q, qd, v: v
+    links, a0 = _unrolled.link_data(law.model)
     zero = [0.0] * n
+    model = law.model
 
     def tau(q, qd, v):
         kin = _unrolled.kinematics(links, q, pin=pin_trig)
@@ -195,6 +233,15 @@ def _model_torque(law, n, pin_trig):
         return [s.add(t, x) for t, x in zip(_unrolled.rnea(links, a0, kin, qd, v), f)]
 
     return tau
+
+
+def _check_model(law, n):
+    model = law.model
+    if not isinstance(model, SerialChain) or model.dof != n or np.ndim(model.mass) != 1:
+        raise ValueError(f"law.model must be one robjax.plants.SerialChain of {n} joints (the controller's "
+                         f"nominal model), got {type(model).__name__}")
+    if not all(is_concrete(x) for x in jax.tree.leaves(model)):
+        raise ValueError("law.model: every leaf must be concrete (folded into the kernel)")
 
 
 def _pid_controller(law, gains, n, dt):
@@ -210,10 +257,15 @@ def _pid_controller(law, gains, n, dt):
     wind = "none" if kind is P else law.anti_windup
     KB = _gain_fn("kb", gains.kb, n) if wind == "back_calculation" else None
 
-    def law_step(q, qd, z, e, g):
+    measured = kind is PID and law.derivative == "measurement"
+
+    def law_step(q, qd, z, r, g):
+        qr, qdr = r[0], r[1]
+        e = [s.sub(a, b) for a, b in zip(qr, q)]
         v = [s.add(a, b) for a, b in zip(KP(e, g), z)] if z else KP(e, g)
         if KD is not None:
-            v = [s.sub(a, b) for a, b in zip(v, KD(qd, g))]
+            ed = [s.neg(b) for b in qd] if measured else [s.sub(a, b) for a, b in zip(qdr, qd)]
+            v = [s.add(a, b) for a, b in zip(v, KD(ed, g))]
         u = v if lim is None else [jnp.clip(x, -L, L) for x, L in zip(v, lim)]
         if KI is None:
             return u, z
@@ -267,23 +319,35 @@ def _with_columns(plant, varying, cols):
 
 
 def _step_fn(plant, varying, n_plant_cols, law, gains, q_ref, dt, pin_trig=True):
-    """(m, step) with ``step(q, qd, z, cols) -> (q, qd, z, |q_r - q|^2)``: one period on
+    """(m, step) with ``step(k, q, qd, z, cols, tabs) -> (q, qd, z, |q_d - q|^2)``: period k on
     scalars (arrays of any one shape: a kernel block or the whole batch), ``z`` the law's m
-    state scalars (:func:`_controller`); the plant's varying leaves (``varying``,
+    state scalars (:func:`_controller`); ``q_ref`` a set point (constants) or None: the
+    reference is read from ``tabs`` at k (:func:`_reference_tables`); the plant's varying leaves (``varying``,
     :func:`_split_plant`) are read from the first ``n_plant_cols`` columns, the gains' (their
     :class:`_GainSlots`) from the rest, the others are constants; ``pin_trig``: the
     joint trig's pins (:func:`robjax.plants._unrolled.joint_trig`; off for a Pallas kernel:
     on a GPU they are optimisation barriers, which a kernel cannot lower)."""
     n = plant.dof
-    qr = _reference_constants(q_ref, n)
     m, law_step = _controller(law, gains, n, dt, pin_trig)
     fixed = None if varying else _unrolled.link_data(plant)
+    if q_ref is not None:
+        qr = _reference_constants(q_ref, n)
+        at_rest = [0.0] * n
+        ff = _set_point_feedforward(law, qr, n) if isinstance(law, PDFeedforward) else at_rest
+        constant = (qr, at_rest, at_rest, ff)
 
-    def step(q, qd, z, cols):
+    def reference(k, tabs):
+        if q_ref is not None:
+            return constant
+        r = [tab[k] for tab in tabs]
+        return tuple(r[j * n:(j + 1) * n] for j in range(3)) + ((r[3 * n:] if len(r) > 3 * n else [0.0] * n),)
+
+    def step(k, q, qd, z, cols, tabs):
         p = _with_columns(plant, varying, cols[:n_plant_cols])
         links, a0 = fixed or _unrolled.link_data(p)
-        err = [s.sub(qr[i], q[i]) for i in range(n)]
-        tau, z = law_step(q, qd, z, err, cols[n_plant_cols:])
+        r = reference(k, tabs)
+        err = [s.sub(r[0][i], q[i]) for i in range(n)]
+        tau, z = law_step(q, qd, z, r, cols[n_plant_cols:])
         kin = _unrolled.kinematics(links, q, pin=pin_trig)
         M = _unrolled.crba(links, kin)
         nb = _unrolled.rnea(links, a0, kin, qd, [0.0] * n)
@@ -296,19 +360,20 @@ def _step_fn(plant, varying, n_plant_cols, law, gains, q_ref, dt, pin_trig=True)
     return m, step
 
 
-def _horizon(law_step, q, qd, cols, steps, dt):
+def _horizon(law_step, q, qd, cols, tabs, steps, dt):
     """fori_loop over the horizon: (q, qd, ISE) after ``steps`` periods from lists q, qd
     (``law_step``: :func:`_step_fn`'s (m, step); the law's state starts at zero; ``cols``: the
-    plant's per-environment columns, constant over time)."""
+    per-environment columns, constant over time; ``tabs``: the reference tables, indexed by
+    the period)."""
     m, step = law_step
     like = q[0]
 
     def arr(x):
         return x if not isinstance(x, float) else jnp.full(like.shape, x, like.dtype)
 
-    def body(_, c):
+    def body(k, c):
         q, qd, z, J = c
-        q, qd, z, e2 = step(list(q), list(qd), list(z), cols)
+        q, qd, z, e2 = step(k, list(q), list(qd), list(z), cols, tabs)
         return tuple(map(arr, q)), tuple(map(arr, qd)), tuple(map(arr, z)), J + dt * arr(e2)
 
     zero = like - like
@@ -324,41 +389,45 @@ def _triton_params(block):
     return params(num_warps=max(1, block // 32), num_stages=1)
 
 
-def _pallas(step, q0, qd0, cols, steps, dt, block, interpret):
+def _pallas(step, q0, qd0, cols, tabs, steps, dt, block, interpret):
+    """The kernel: each block's states, columns in registers; the reference tables (shared by
+    every environment) left in global memory and read one entry per time step."""
     from jax.experimental import pallas as pl
 
     B, n = q0.shape
-    k = cols.shape[1]
+    k, nt = cols.shape[1], len(tabs)
     spec = pl.BlockSpec((block,), lambda i: (i,))
 
     def kernel(*refs):
         q = [r[...] for r in refs[:n]]
         qd = [r[...] for r in refs[n:2 * n]]
         c = [r[...] for r in refs[2 * n:2 * n + k]]
-        q, qd, J = _horizon(step, q, qd, c, steps, dt)
-        for r, v in zip(refs[2 * n + k:], q + qd + [J]):
+        q, qd, J = _horizon(step, q, qd, c, list(refs[2 * n + k:2 * n + k + nt]), steps, dt)
+        for r, v in zip(refs[2 * n + k + nt:], q + qd + [J]):
             r[...] = v
 
     outs = pl.pallas_call(
-        kernel, grid=(B // block,), in_specs=[spec] * (2 * n + k), out_specs=[spec] * (2 * n + 1),
-        out_shape=[jax.ShapeDtypeStruct((B,), q0.dtype)] * (2 * n + 1), interpret=interpret,
-        compiler_params=_triton_params(block),
-    )(*[q0[:, i] for i in range(n)], *[qd0[:, i] for i in range(n)], *[cols[:, j] for j in range(k)])
+        kernel, grid=(B // block,), in_specs=[spec] * (2 * n + k) + [pl.BlockSpec(memory_space=pl.ANY)] * nt,
+        out_specs=[spec] * (2 * n + 1), out_shape=[jax.ShapeDtypeStruct((B,), q0.dtype)] * (2 * n + 1),
+        interpret=interpret, compiler_params=_triton_params(block),
+    )(*[q0[:, i] for i in range(n)], *[qd0[:, i] for i in range(n)], *[cols[:, j] for j in range(k)], *tabs)
     return jnp.stack(outs[:n], 1), jnp.stack(outs[n:2 * n], 1), outs[2 * n]
 
 
-def _loop(step, q0, qd0, cols, steps, dt):
+def _loop(step, q0, qd0, cols, tabs, steps, dt):
     n = q0.shape[1]
     q, qd, J = _horizon(step, [q0[:, i] for i in range(n)], [qd0[:, i] for i in range(n)],
-                        [cols[:, j] for j in range(cols.shape[1])], steps, dt)
+                        [cols[:, j] for j in range(cols.shape[1])], list(tabs), steps, dt)
     return jnp.stack(q, 1), jnp.stack(qd, 1), J
 
 
 def setpoint_rollout(plant, law, gains, q_ref, q0, qd0=None, *, dt: float, steps: int,
                      batched_gains: bool = False, kernel: str = "auto", block: int = 128,
                      interpret: bool = False):
-    """(q_T (B, n), qd_T (B, n), ISE (B,)) of set-point regulation to ``q_ref`` from a batch
-    of initial states under ``law`` (:func:`_controller`): ``PD()``, ``PDGravity(model)`` or
+    """(q_T (B, n), qd_T (B, n), ISE (B,)) of set-point regulation to ``q_ref`` (a scalar or
+    (n,) set point) or of tracking it (a reference ``t -> (q_d, qd_d, qdd_d)``, e.g. a
+    :mod:`robjax.trajectory`; ISE of q_d(t_k) - q_k) from a batch of initial states under
+    ``law`` (:func:`_controller`): ``PD()``, ``PDGravity(model)``, ``PDFeedforward(model)`` or
     ``ComputedTorque(model)`` of :mod:`robjax.control` with ``gains`` a ``PDGains``, and
     ``model`` the controller's nominal chain; or ``P()``, ``PI()``, ``PID()`` (torque
     ``limit``, ``anti_windup``) with ``PGains``, ``PIGains``, ``PIDGains``; every gain a
@@ -401,9 +470,12 @@ def setpoint_rollout(plant, law, gains, q_ref, q0, qd0=None, *, dt: float, steps
     plant, varying, plant_cols = _split_plant(plant, B)
     gains, gain_cols = _gain_columns(gains, plant.dof, B, batched_gains, q0.dtype)
     use_pallas = kernel == "pallas" or (kernel == "auto" and jax.default_backend() == "gpu")
-    step = _step_fn(plant, varying, plant_cols.shape[1], law, gains, q_ref, float(dt), pin_trig=not use_pallas)
+    tracking = callable(q_ref)
+    tabs = tuple(_reference_tables(q_ref, law, plant.dof, steps, float(dt), q0.dtype)) if tracking else ()
+    step = _step_fn(plant, varying, plant_cols.shape[1], law, gains, None if tracking else q_ref, float(dt),
+                    pin_trig=not use_pallas)
     cols = jnp.concatenate([jnp.asarray(plant_cols, q0.dtype), gain_cols], 1)
-    return _rollout(step, float(dt), steps, block, interpret, use_pallas, q0, qd0, cols)
+    return _rollout(step, float(dt), steps, block, interpret, use_pallas, q0, qd0, cols, tabs)
 
 
 def pd_setpoint_rollout(plant, kp, kd, q_ref, q0, qd0=None, *, dt: float, steps: int,
@@ -415,23 +487,23 @@ def pd_setpoint_rollout(plant, kp, kd, q_ref, q0, qd0=None, *, dt: float, steps:
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1, 2, 3, 4, 5))
-def _rollout(step, dt, steps, block, interpret, use_pallas, q0, qd0, cols):
+def _rollout(step, dt, steps, block, interpret, use_pallas, q0, qd0, cols, tabs):
     if not use_pallas:
-        return _loop(step, q0, qd0, cols, steps, dt)
+        return _loop(step, q0, qd0, cols, tabs, steps, dt)
     B = q0.shape[0]
     pad = (-B) % block
     if pad:
         q0, qd0, cols = (jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]) for x in (q0, qd0, cols))
-    q, qd, J = _pallas(step, q0, qd0, cols, steps, dt, block, interpret)
+    q, qd, J = _pallas(step, q0, qd0, cols, tabs, steps, dt, block, interpret)
     return q[:B], qd[:B], J[:B]
 
 
-def _rollout_fwd(step, dt, steps, block, interpret, use_pallas, q0, qd0, cols):
-    return _rollout(step, dt, steps, block, interpret, use_pallas, q0, qd0, cols), (q0, qd0, cols)
+def _rollout_fwd(step, dt, steps, block, interpret, use_pallas, q0, qd0, cols, tabs):
+    return _rollout(step, dt, steps, block, interpret, use_pallas, q0, qd0, cols, tabs), (q0, qd0, cols, tabs)
 
 
 def _rollout_bwd(step, dt, steps, block, interpret, use_pallas, res, cot):
-    _, vjp = jax.vjp(lambda a, b, c: _loop(step, a, b, c, steps, dt), *res)
+    _, vjp = jax.vjp(lambda a, b, c, d: _loop(step, a, b, c, d, steps, dt), *res)
     return vjp(cot)
 
 

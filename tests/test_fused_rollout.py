@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from robjax import fused_rollout as fr
-from robjax import plants, uncertainty
-from robjax.control import PD, PI, PID, ComputedTorque, P, PDGains, PDGravity, PGains, PIDGains, PIGains, pid
+from robjax import plants, trajectory, uncertainty
+from robjax.control import (PD, PI, PID, ComputedTorque, P, PDFeedforward, PDGains, PDGravity, PGains, PIDGains, PIGains,
+                            pid)
 from robjax.simulate import simulate
 
 DT, T, B = 1e-3, 30, 8
@@ -218,6 +219,69 @@ def test_gains_per_environment_and_traced_gains():
     np.testing.assert_allclose(vm[1], loss(g0._replace(kp=1.5 * g0.kp), "loop"), rtol=1e-12)
 
 
+REFERENCE = trajectory.quintic(jnp.array([0.0, 0.1]), jnp.array([0.5, -0.4]), 0.02)  # moves over the horizon
+
+
+def _tracking_laws(model):
+    kp, kd = np.full(2, 100.0), np.array([15.0, 25.0])
+    return {"PD": (PD(), PDGains(kp, kd)), "PDFeedforward": (PDFeedforward(model), PDGains(kp, kd)),
+            "ComputedTorque": (ComputedTorque(model), PDGains(np.array([[100.0, 5.0], [0.0, 90.0]]), kd)),
+            "PID measurement": (pid(derivative="measurement"), PIDGains(kp, 50.0, kd))}
+
+
+@pytest.mark.parametrize("name", ["PD", "PDFeedforward", "ComputedTorque", "PID measurement"])
+def test_trajectory_tracking_equals_simulate(name):
+    """A reference t -> (q_d, qd_d, qdd_d) (robjax.trajectory): its values at t_k = k h are
+    tables the kernel reads per step (PD + feedforward's tau_ff along it too); each Monte
+    Carlo sample equals simulate tracking the same reference, kernel and loop."""
+    batch, *_, q0, qd0 = _monte_carlo_case()
+    law, gains = _tracking_laws(jax.tree.map(lambda x: x[0], batch))[name]
+
+    def one(reference, plant, q, qd):
+        tr = simulate(plant, law, jax.tree.map(jnp.asarray, gains), reference, (q, qd), dt=DT, steps=T + 1,
+                      integrator="euler")
+        return tr.q[-1], tr.qd[-1], jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
+
+    for reference in (REFERENCE, None):  # None: PD + feedforward's constant tau_ff at a set point
+        if reference is None and name != "PDFeedforward":
+            continue
+        r = reference or trajectory.setpoint(jnp.array([0.3, -0.4]))
+        want = jax.jit(jax.vmap(functools.partial(one, r)))(batch, q0, qd0)
+        for kernel in ("loop", "pallas"):
+            got = fr.setpoint_rollout(batch, law, gains, reference or np.array([0.3, -0.4]), q0, qd0, dt=DT,
+                                      steps=T, kernel=kernel, block=4, interpret=True)
+            for a, b, what in zip(got, want, ("q_T", "qd_T", "ISE")):
+                np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=f"{name} {kernel} {what}")
+
+
+def test_trajectory_gradient_through_the_kernel():
+    """The gradient w.r.t. the initial states and the reference's parameters (its tables are
+    differentiable kernel inputs) equals simulate's, and central differences."""
+    plant, kp, kd, _, q0, qd0 = _case("planar2")
+
+    def loss(qf, q, kernel="pallas"):
+        ref = trajectory.quintic(jnp.array([0.0, 0.1]), qf, 0.02)
+        return jnp.sum(fr.setpoint_rollout(plant, PD(), PDGains(kp, kd), ref, q, qd0, dt=DT, steps=T, kernel=kernel,
+                                           block=4, interpret=True)[2])
+
+    def ref_loss(qf, q):
+        ref = trajectory.quintic(jnp.array([0.0, 0.1]), qf, 0.02)
+
+        def one(a, b):
+            tr = simulate(plant, PD(), PDGains(jnp.asarray(kp), jnp.asarray(kd)), ref, (a, b), dt=DT, steps=T + 1,
+                          integrator="euler")
+            return jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
+        return jnp.sum(jax.vmap(one)(q, qd0))
+
+    qf = jnp.array([0.5, -0.4])
+    got, want = jax.grad(loss, (0, 1))(qf, q0), jax.grad(ref_loss, (0, 1))(qf, q0)
+    for a, b in zip(got, want):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-15)
+    h = 1e-6
+    fd = (loss(qf.at[0].add(h), q0, "loop") - loss(qf.at[0].add(-h), q0, "loop")) / (2 * h)
+    np.testing.assert_allclose(got[0][0], fd, rtol=1e-6)
+
+
 def test_computed_torque_with_the_exact_model_is_the_linear_error_recursion():
     """Computed torque whose model is the plant makes q'' = K_P e - K_D q' exactly, so the
     semi-implicit Euler rollout is the linear recursion qd+ = qd + h (K_P e - K_D qd),
@@ -246,6 +310,12 @@ def test_lowers_for_gpu_with_triton():
     batch, kp, kd, qr, _, _ = _monte_carlo_case()  # with per-environment plant inputs, under saturated PID
     law, gains = PID_LAWS["PID clamping"]
     f = jax.jit(lambda q: fr.setpoint_rollout(batch, law, gains, qr, q, dt=DT, steps=1000, kernel="pallas"))
+    exp = jax.export.export(f, platforms=["cuda"], disabled_checks=[
+        jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(jnp.zeros((B, 2), jnp.float32))
+    assert "__gpu$xla.gpu.triton" in exp.mlir_module()
+    law, gains = _tracking_laws(jax.tree.map(lambda x: x[0], batch))["ComputedTorque"]  # reference tables read per step
+    ref = trajectory.quintic(jnp.array([0.0, 0.1], jnp.float32), jnp.array([0.5, -0.4], jnp.float32), 1.0)
+    f = jax.jit(lambda q: fr.setpoint_rollout(batch, law, gains, ref, q, dt=DT, steps=1000, kernel="pallas"))
     exp = jax.export.export(f, platforms=["cuda"], disabled_checks=[
         jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(jnp.zeros((B, 2), jnp.float32))
     assert "__gpu$xla.gpu.triton" in exp.mlir_module()
@@ -289,6 +359,8 @@ def test_bad_input_names_the_argument():
         fr.pd_setpoint_rollout(plant, np.ones(3), kd, qr, q0, **kw)
     with pytest.raises(ValueError, match="q_ref"):
         fr.pd_setpoint_rollout(plant, kp, kd, np.ones(3), q0, **kw)
+    with pytest.raises(ValueError, match="reference output q_d must have shape"):
+        fr.pd_setpoint_rollout(plant, kp, kd, trajectory.setpoint(jnp.ones(3)), q0, **kw)
     with pytest.raises(ValueError, match="law must be"):
         fr.setpoint_rollout(plant, PDGains(kp, kd), PDGains(kp, kd), qr, q0, **kw)
     with pytest.raises(ValueError, match="law.model"):
