@@ -1,5 +1,6 @@
-"""Whole-horizon rollout kernel: set-point regulation or trajectory tracking of a serial chain, every time step
-of every environment inside one GPU kernel (Pallas), the state kept on chip.
+"""Whole-horizon rollout kernel: set-point regulation or trajectory tracking of a serial
+chain, every time step of every environment inside one GPU kernel (Pallas), the state kept
+on chip.
 
 ``simulate`` compiles one control period to a few fused kernels and launches them once per
 time step; at small batches a GPU then waits on launches (bench: ~5 us per step at batch
@@ -11,9 +12,10 @@ once at the end.
 The closed loop is the bench's (``robjax.bench``): PD on the true state to a constant
 reference, tau = K_P (q_r - q) - K_D qd (or PD + gravity, PD + feedforward, computed torque,
 P, PI, PID with saturation and anti-windup: :func:`_controller`; or a reference trajectory,
-whose values at the control instants are tables every environment reads per step), the chain's friction, forward dynamics by the
-unrolled CRBA + RNEA + LDL^T (:mod:`robjax.plants._unrolled`, :mod:`robjax._ldlt`, the
-same scalar code as the fast path) and semi-implicit Euler,
+whose values at the control instants are tables every environment reads per step), the
+chain's friction, forward dynamics by the unrolled CRBA + RNEA + LDL^T
+(:mod:`robjax.plants._unrolled`, :mod:`robjax._ldlt`, the same scalar code as the fast
+path) and semi-implicit Euler,
 
     qd_{k+1} = qd_k + h M^-1 (tau_k - n(q_k, qd_k)),   q_{k+1} = q_k + h qd_{k+1},
 
@@ -23,13 +25,14 @@ the initial states are the batch, and so may the plant and the gains be: a batch
 (:func:`robjax.uncertainty.sample`) gives each environment its own masses, payload or
 friction, read per environment beside its state, while the leaves equal over the batch stay
 constants (zeros pruned); batched gains give each its own gain set (a gain grid, a
-population of candidates), and traced gains are read the same way.  No trajectory is recorded and no
-divergence guard is applied: it is the Monte Carlo throughput path, checked against
+population of candidates), and traced gains are read the same way.  No trajectory is
+recorded and no divergence guard is applied: it is the Monte Carlo throughput path, checked against
 ``simulate`` in the tests (tests/test_fused_rollout.py).
 
 :func:`pd_setpoint_rollout` runs the Pallas kernel on a GPU and the same step function as a
 plain ``fori_loop`` over the batch elsewhere (``kernel="auto"``); its gradient (``jax.grad``
-w.r.t. the initial states and traced gains) is taken through the plain loop (``custom_vjp``).
+w.r.t. the initial states, traced gains and reference tables) is taken through the plain
+loop (``custom_vjp``).
 """
 from __future__ import annotations
 
@@ -322,8 +325,8 @@ def _step_fn(plant, varying, n_plant_cols, law, gains, q_ref, dt, pin_trig=True)
     """(m, step) with ``step(k, q, qd, z, cols, tabs) -> (q, qd, z, |q_d - q|^2)``: period k on
     scalars (arrays of any one shape: a kernel block or the whole batch), ``z`` the law's m
     state scalars (:func:`_controller`); ``q_ref`` a set point (constants) or None: the
-    reference is read from ``tabs`` at k (:func:`_reference_tables`); the plant's varying leaves (``varying``,
-    :func:`_split_plant`) are read from the first ``n_plant_cols`` columns, the gains' (their
+    reference is read from ``tabs`` at k (:func:`_reference_tables`); the plant's varying
+    leaves (``varying``, :func:`_split_plant`) are read from the first ``n_plant_cols`` columns, the gains' (their
     :class:`_GainSlots`) from the rest, the others are constants; ``pin_trig``: the
     joint trig's pins (:func:`robjax.plants._unrolled.joint_trig`; off for a Pallas kernel:
     on a GPU they are optimisation barriers, which a kernel cannot lower)."""
@@ -340,7 +343,8 @@ def _step_fn(plant, varying, n_plant_cols, law, gains, q_ref, dt, pin_trig=True)
         if q_ref is not None:
             return constant
         r = [tab[k] for tab in tabs]
-        return tuple(r[j * n:(j + 1) * n] for j in range(3)) + ((r[3 * n:] if len(r) > 3 * n else [0.0] * n),)
+        q_d, qd_d, qdd_d = (r[j * n:(j + 1) * n] for j in range(3))
+        return q_d, qd_d, qdd_d, r[3 * n:] or [0.0] * n  # tau_ff: PD + feedforward's
 
     def step(k, q, qd, z, cols, tabs):
         p = _with_columns(plant, varying, cols[:n_plant_cols])
@@ -360,12 +364,12 @@ def _step_fn(plant, varying, n_plant_cols, law, gains, q_ref, dt, pin_trig=True)
     return m, step
 
 
-def _horizon(law_step, q, qd, cols, tabs, steps, dt):
+def _horizon(period, q, qd, cols, tabs, steps, dt):
     """fori_loop over the horizon: (q, qd, ISE) after ``steps`` periods from lists q, qd
-    (``law_step``: :func:`_step_fn`'s (m, step); the law's state starts at zero; ``cols``: the
+    (``period``: :func:`_step_fn`'s (m, step); the law's state starts at zero; ``cols``: the
     per-environment columns, constant over time; ``tabs``: the reference tables, indexed by
     the period)."""
-    m, step = law_step
+    m, step = period
     like = q[0]
 
     def arr(x):
