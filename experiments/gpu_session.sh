@@ -39,7 +39,7 @@
 #                                                      simulate and MJX), the gradients at GPU barriers from 4 joints,
 #                                                      then the GPU tests not yet run on a card (~450 s)
 #   bash experiments/gpu_session.sh OUT_DIR pidmap     the PID Routh map (pid_stability_map.py: 16384 gain pairs in one
-#                                                      kernel call), then gpu_montecarlo_kernel.py with its PID rows (~250 s)
+#                                                      kernel call), then gpu_montecarlo_kernel.py's PID and tracking rows (~200 s)
 #   bash experiments/gpu_session.sh OUT_DIR install    the wheels and the checks only
 set -u
 OUT=${1:?usage: gpu_session.sh OUT_DIR [followup]}
@@ -86,7 +86,7 @@ elif [ "$MODE" = montecarlo ]; then
     tests/test_fast_paths.py::test_forward_dynamics_second_derivatives_match_reference
 elif [ "$MODE" = pidmap ]; then
   timeout 150 python3 experiments/pid_stability_map.py --out "$OUT/pid_stability_map" 2>&1 | grep -v -i warn | tee "$OUT/pid_stability_map.txt"
-  timeout 200 python3 experiments/gpu_montecarlo_kernel.py "$OUT" 2>&1 | grep -v -i warn | tee "$OUT/gpu_montecarlo_kernel.txt"
+  timeout 120 python3 experiments/gpu_montecarlo_kernel.py "$OUT" new 2>&1 | grep -v -i warn | tee "$OUT/gpu_montecarlo_kernel.txt"
 elif [ "$MODE" = pinab ]; then
   timeout 400 python3 experiments/gpu_pin_ab.py "$OUT" 2>&1 | grep -v -i warn | tee "$OUT/gpu_pin_ab.txt"
 elif [ "$MODE" = minimal ]; then
