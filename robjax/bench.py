@@ -1252,7 +1252,7 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
             if r:
                 res["fused"].append(r)
                 sim = f", simulate {r['simulate_env_steps_per_s']:.3g}" if "simulate_env_steps_per_s" in r else ""
-                log(f"fused ({r['kernel']}, {kind}) {robot} {law} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g} env-steps/s"
+                log(f"fused ({r['kernel']}, {kind}, {target}) {robot} {law} {dt} B={B} T={T}: {r['env_steps_per_s']:.3g} env-steps/s"
                     f"{sim} (first {r['first_call_s']:.2f} s)")
         save(res)
     if "reference" in sections:
