@@ -135,7 +135,7 @@ def run(out, n_kp, n_ki, T):
     q0 = jnp.zeros((nb, 1))
 
     t0 = time.perf_counter()
-    qT, qdT, ise3 = (np.asarray(x) for x in kernel_rollout(plant, gains, steps, q0))
+    qT, qdT, ise3 = (np.asarray(x) for x in kernel_rollout(plant, gains, steps, q0)[:3])
     first_s = time.perf_counter() - t0
     ise1, ise2 = (np.asarray(kernel_rollout(plant, gains, k * third, q0)[2]) for k in (1, 2))
     # squared error over the windows [N/3, 2N/3) and [2N/3, N): for the slowest mode their

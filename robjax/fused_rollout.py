@@ -55,6 +55,18 @@ from robjax.plants.chain import SerialChain
 KERNELS = ("auto", "pallas", "loop")
 
 
+class KernelRollout(NamedTuple):
+    """What :func:`setpoint_rollout` returns per environment: the final state, ISE =
+    h sum_k |q_d(t_k) - q_k|^2, the peak error max_k |q_d - q|_inf and the peak torque
+    max_k |tau_k|_inf (the law's, after its saturation), k = 0 .. T-1."""
+
+    q: jax.Array
+    qd: jax.Array
+    ise: jax.Array
+    max_error: jax.Array
+    max_torque: jax.Array
+
+
 def _gain_rows(name, v, n):
     """A scalar, per-joint (n,) or full (n, n) gain as n rows of n Python floats (ValueError
     naming a traced, misshapen or non-finite one)."""
@@ -322,7 +334,7 @@ def _with_columns(plant, varying, cols):
 
 
 def _step_fn(plant, varying, n_plant_cols, law, gains, q_ref, dt, pin_trig=True):
-    """(m, step) with ``step(k, q, qd, z, cols, tabs) -> (q, qd, z, |q_d - q|^2)``: period k on
+    """(m, step) with ``step(k, q, qd, z, cols, tabs) -> (q, qd, z, e, tau)``: period k on
     scalars (arrays of any one shape: a kernel block or the whole batch), ``z`` the law's m
     state scalars (:func:`_controller`); ``q_ref`` a set point (constants) or None: the
     reference is read from ``tabs`` at k (:func:`_reference_tables`); the plant's varying
@@ -359,13 +371,14 @@ def _step_fn(plant, varying, n_plant_cols, law, gains, q_ref, dt, pin_trig=True)
         qdd = _ldlt.ldlt_solve_scalars(M, [s.sub(s.sub(tau[i], f[i]), nb[i]) for i in range(n)])
         qd = [s.add(qd[i], s.mul(dt, qdd[i])) for i in range(n)]
         q = [s.add(q[i], s.mul(dt, qd[i])) for i in range(n)]
-        return q, qd, z, s.add(*(s.mul(e, e) for e in err))
+        return q, qd, z, err, tau
 
     return m, step
 
 
 def _horizon(period, q, qd, cols, tabs, steps, dt):
-    """fori_loop over the horizon: (q, qd, ISE) after ``steps`` periods from lists q, qd
+    """fori_loop over the horizon: (q, qd, ISE, max |e|, max |tau|) after ``steps`` periods
+    from lists q, qd
     (``period``: :func:`_step_fn`'s (m, step); the law's state starts at zero; ``cols``: the
     per-environment columns, constant over time; ``tabs``: the reference tables, indexed by
     the period)."""
@@ -375,14 +388,19 @@ def _horizon(period, q, qd, cols, tabs, steps, dt):
     def arr(x):
         return x if not isinstance(x, float) else jnp.full(like.shape, x, like.dtype)
 
+    def peak(xs):
+        return functools.reduce(jnp.maximum, [jnp.abs(arr(x)) for x in xs])
+
     def body(k, c):
-        q, qd, z, J = c
-        q, qd, z, e2 = step(k, list(q), list(qd), list(z), cols, tabs)
-        return tuple(map(arr, q)), tuple(map(arr, qd)), tuple(map(arr, z)), J + dt * arr(e2)
+        q, qd, z, J, E, U = c
+        q, qd, z, err, tau = step(k, list(q), list(qd), list(z), cols, tabs)
+        e2 = s.add(*(s.mul(e, e) for e in err))
+        return (tuple(map(arr, q)), tuple(map(arr, qd)), tuple(map(arr, z)), J + dt * arr(e2),
+                jnp.maximum(E, peak(err)), jnp.maximum(U, peak(tau)))
 
     zero = like - like
-    q, qd, _, J = jax.lax.fori_loop(0, steps, body, (tuple(q), tuple(qd), (zero,) * m, zero))
-    return list(q), list(qd), J
+    q, qd, _, J, E, U = jax.lax.fori_loop(0, steps, body, (tuple(q), tuple(qd), (zero,) * m, zero, zero, zero))
+    return list(q), list(qd), J, E, U
 
 
 def _triton_params(block):
@@ -406,29 +424,30 @@ def _pallas(step, q0, qd0, cols, tabs, steps, dt, block, interpret):
         q = [r[...] for r in refs[:n]]
         qd = [r[...] for r in refs[n:2 * n]]
         c = [r[...] for r in refs[2 * n:2 * n + k]]
-        q, qd, J = _horizon(step, q, qd, c, list(refs[2 * n + k:2 * n + k + nt]), steps, dt)
-        for r, v in zip(refs[2 * n + k + nt:], q + qd + [J]):
+        q, qd, *metrics = _horizon(step, q, qd, c, list(refs[2 * n + k:2 * n + k + nt]), steps, dt)
+        for r, v in zip(refs[2 * n + k + nt:], q + qd + metrics):
             r[...] = v
 
     outs = pl.pallas_call(
         kernel, grid=(B // block,), in_specs=[spec] * (2 * n + k) + [pl.BlockSpec(memory_space=pl.ANY)] * nt,
-        out_specs=[spec] * (2 * n + 1), out_shape=[jax.ShapeDtypeStruct((B,), q0.dtype)] * (2 * n + 1),
+        out_specs=[spec] * (2 * n + 3), out_shape=[jax.ShapeDtypeStruct((B,), q0.dtype)] * (2 * n + 3),
         interpret=interpret, compiler_params=_triton_params(block),
     )(*[q0[:, i] for i in range(n)], *[qd0[:, i] for i in range(n)], *[cols[:, j] for j in range(k)], *tabs)
-    return jnp.stack(outs[:n], 1), jnp.stack(outs[n:2 * n], 1), outs[2 * n]
+    return KernelRollout(jnp.stack(outs[:n], 1), jnp.stack(outs[n:2 * n], 1), *outs[2 * n:])
 
 
 def _loop(step, q0, qd0, cols, tabs, steps, dt):
     n = q0.shape[1]
-    q, qd, J = _horizon(step, [q0[:, i] for i in range(n)], [qd0[:, i] for i in range(n)],
-                        [cols[:, j] for j in range(cols.shape[1])], list(tabs), steps, dt)
-    return jnp.stack(q, 1), jnp.stack(qd, 1), J
+    q, qd, *metrics = _horizon(step, [q0[:, i] for i in range(n)], [qd0[:, i] for i in range(n)],
+                               [cols[:, j] for j in range(cols.shape[1])], list(tabs), steps, dt)
+    return KernelRollout(jnp.stack(q, 1), jnp.stack(qd, 1), *metrics)
 
 
 def setpoint_rollout(plant, law, gains, q_ref, q0, qd0=None, *, dt: float, steps: int,
                      batched_gains: bool = False, kernel: str = "auto", block: int = 128,
                      interpret: bool = False):
-    """(q_T (B, n), qd_T (B, n), ISE (B,)) of set-point regulation to ``q_ref`` (a scalar or
+    """:class:`KernelRollout` (q_T (B, n), qd_T (B, n), ISE, peak error, peak torque (B,)) of
+    set-point regulation to ``q_ref`` (a scalar or
     (n,) set point) or of tracking it (a reference ``t -> (q_d, qd_d, qdd_d)``, e.g. a
     :mod:`robjax.trajectory`; ISE of q_d(t_k) - q_k) from a batch of initial states under
     ``law`` (:func:`_controller`): ``PD()``, ``PDGravity(model)``, ``PDFeedforward(model)`` or
@@ -498,8 +517,7 @@ def _rollout(step, dt, steps, block, interpret, use_pallas, q0, qd0, cols, tabs)
     pad = (-B) % block
     if pad:
         q0, qd0, cols = (jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]) for x in (q0, qd0, cols))
-    q, qd, J = _pallas(step, q0, qd0, cols, tabs, steps, dt, block, interpret)
-    return q[:B], qd[:B], J[:B]
+    return jax.tree.map(lambda x: x[:B], _pallas(step, q0, qd0, cols, tabs, steps, dt, block, interpret))
 
 
 def _rollout_fwd(step, dt, steps, block, interpret, use_pallas, q0, qd0, cols, tabs):

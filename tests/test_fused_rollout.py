@@ -175,6 +175,8 @@ def test_pid_family_equals_simulate(name):
                                   interpret=True)
         for a, b, what in zip(got, ref, ("q_T", "qd_T", "ISE")):
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=f"{name} {kernel} {what}")
+        if law.limit is not None:  # saturated from t = 0: the peak torque is the largest limit
+            np.testing.assert_allclose(got.max_torque, np.max(law.limit), rtol=1e-15)
 
 
 def test_gains_per_environment_and_traced_gains():
@@ -240,7 +242,9 @@ def test_trajectory_tracking_equals_simulate(name):
     def one(reference, plant, q, qd):
         tr = simulate(plant, law, jax.tree.map(jnp.asarray, gains), reference, (q, qd), dt=DT, steps=T + 1,
                       integrator="euler")
-        return tr.q[-1], tr.qd[-1], jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
+        e = tr.q_ref[:-1] - tr.q[:-1]
+        return (tr.q[-1], tr.qd[-1], jnp.sum(e ** 2) * DT, jnp.max(jnp.abs(e)),  # peak error, peak torque
+                jnp.max(jnp.abs(tr.tau[:-1])))
 
     for reference in (REFERENCE, None):  # None: PD + feedforward's constant tau_ff at a set point
         if reference is None and name != "PDFeedforward":
@@ -250,7 +254,8 @@ def test_trajectory_tracking_equals_simulate(name):
         for kernel in ("loop", "pallas"):
             got = fr.setpoint_rollout(batch, law, gains, reference or np.array([0.3, -0.4]), q0, qd0, dt=DT,
                                       steps=T, kernel=kernel, block=4, interpret=True)
-            for a, b, what in zip(got, want, ("q_T", "qd_T", "ISE")):
+            assert got._fields == ("q", "qd", "ise", "max_error", "max_torque")
+            for a, b, what in zip(got, want, got._fields):
                 np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=f"{name} {kernel} {what}")
 
 
