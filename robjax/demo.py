@@ -6,6 +6,9 @@
 3. The same law on 64 Monte Carlo plants (link masses x U(0.7, 1.3), payload U(0, 2) kg),
    batched with vmap: mean, worst and CVaR of the tracking error.
 4. d(ISE)/d(K_P) by reverse mode through the batched rollout.
+5. The whole-horizon kernel (``robjax.fused_rollout``: one GPU kernel, a plain loop on CPU) on
+   more Monte Carlo plants, semi-implicit Euler: ISE CVaR, peak torque and throughput, its
+   first plants checked against ``simulate`` with the same integrator.
 
 Run ``python -m robjax.demo`` (or ``robjax-demo``); ``--json PATH`` also writes the numbers.
 """
@@ -34,14 +37,15 @@ def _atomic_write(path, payload):
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=64, help="Monte Carlo plants")
+    parser.add_argument("--kernel-samples", type=int, default=4096, help="Monte Carlo plants of step 5")
     parser.add_argument("--json", default=None, help="write the results here (atomically)")
     args = parser.parse_args(argv)
-    if args.samples < 1:
-        parser.error("--samples must be positive")
+    if args.samples < 1 or args.kernel_samples < 1:
+        parser.error("--samples and --kernel-samples must be positive")
     jax.config.update("jax_enable_x64", True)
 
     from robjax import dynamics as dyn
-    from robjax import metrics, trajectory, uncertainty
+    from robjax import fused_rollout, metrics, trajectory, uncertainty
     from robjax.control import ComputedTorque, PDGains
     from robjax.design import computed_torque_gains
     from robjax.plants import puma560
@@ -106,6 +110,33 @@ def main(argv=None) -> dict:
     print(f"\n4. d mean-ISE / d K_P = {np.array2string(np.asarray(grad), precision=3)} "
           f"({time.perf_counter() - t0:.1f} s incl. compile)")
     out["dISE_dKP"] = np.asarray(grad).tolist()
+
+    big = uncertainty.sample(puma, spec, jax.random.key(1), args.kernel_samples)
+    q0s = jnp.broadcast_to(x0[0], (args.kernel_samples, 6))
+    kernel = jax.jit(lambda q: fused_rollout.setpoint_rollout(big, ComputedTorque(puma), gains, ref, q, dt=dt,
+                                                              steps=steps))
+    t0 = time.perf_counter()
+    res = jax.block_until_ready(kernel(q0s))
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = jax.block_until_ready(kernel(q0s))
+    run_s = time.perf_counter() - t0
+    k = min(4, args.kernel_samples)
+
+    def euler_ise(plant):
+        tr = simulate(plant, ComputedTorque(puma), gains, ref, x0, dt=dt, steps=steps + 1, integrator="euler")
+        return jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * dt
+
+    check = np.asarray(jax.jit(lambda b: uncertainty.vmap_samples(euler_ise, b))(jax.tree.map(lambda x: x[:k], big)))
+    rel = float(np.max(np.abs(np.asarray(res.ise[:k]) - check) / check))
+    cvar_k = float(metrics.cvar(res.ise, 0.9))
+    where = "one GPU kernel" if jax.default_backend() == "gpu" else "a plain loop on CPU"
+    print(f"\n5. Whole-horizon kernel ({where}), {args.kernel_samples} plants, semi-implicit Euler: ISE CVaR0.9 "
+          f"{cvar_k:.3e}, peak torque {float(jnp.max(res.max_torque)):.1f} N m, "
+          f"{args.kernel_samples * steps / run_s:.3g} env-steps/s ({first:.1f} s first call); "
+          f"first {k} plants against simulate: max rel ISE difference {rel:.1e}")
+    out.update(kernel_ise_cvar10=cvar_k, kernel_peak_torque=float(jnp.max(res.max_torque)),
+               kernel_env_steps_per_s=args.kernel_samples * steps / run_s, kernel_vs_simulate_rel=rel)
     if args.json:
         _atomic_write(args.json, out)
         print(f"\nwrote {args.json}")
