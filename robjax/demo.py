@@ -63,6 +63,7 @@ def main(argv=None) -> dict:
         print(f"   {name}: {np.array2string(np.asarray(g), precision=4, suppress_small=True)}"
               f"  [{float(jnp.max(jnp.abs(g - dv))):.1e}]")
         out[f"gravity_{name}"] = np.asarray(g).tolist()
+        out[f"gravity_{name}_minus_dV_dq"] = float(jnp.max(jnp.abs(g - dv)))
 
     KP, KD = computed_torque_gains(1.0, 8.0, 6)  # zeta = 1, omega_n = 8 rad/s
     gains = PDGains(jnp.diag(KP), jnp.diag(KD))

@@ -12,6 +12,7 @@ def test_demo_steps_and_json(tmp_path, capsys):
     for step in ("1. ", "2. ", "3. ", "4. ", "5. "):
         assert "\n" + step in "\n" + printed, step
     assert json.loads(path.read_text()) == json.loads(json.dumps(out))  # written atomically, complete
+    assert max(out[f"gravity_{pose}_minus_dV_dq"] for pose in ("qz", "qr", "qn")) < 1e-10
     assert out["computed_torque_exact_deviation"] < 1e-3  # e'' + K_D e' + K_P e = 0 up to the 2 ms hold
     assert 0 < out["ise_mean"] <= out["ise_cvar10"] <= out["ise_worst"] * (1 + 1e-12)
     assert all(g < 0 for g in out["dISE_dKP"])  # stiffer gains, smaller tracking error
