@@ -38,7 +38,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from robjax import design, dynamics, fused_rollout, plants  # noqa: E402
+from robjax import bench, design, dynamics, fused_rollout, plants  # noqa: E402
 from robjax.control import PID, PIDGains  # noqa: E402
 from robjax.simulate import simulate  # noqa: E402
 
@@ -76,14 +76,15 @@ def grid(n_kp, n_ki):
     return kp, ki, KP.ravel(), KI.ravel()
 
 
-def kernel_rollout(plant, gains, steps, q0):
-    """(q_T, qd_T, ISE) of every gain set in one call (the Pallas kernel on a GPU)."""
-    return fused_rollout.setpoint_rollout(plant, PID(), gains, np.array([1.0]), q0, dt=DT, steps=steps,
-                                          batched_gains=True)
+def kernel_rollout(plant, steps):
+    """jit: (gains, q0) -> KernelRollout of every gain set in one call (the Pallas kernel on a GPU)."""
+    return jax.jit(lambda gains, q0: fused_rollout.setpoint_rollout(plant, PID(), gains, np.array([1.0]), q0, dt=DT,
+                                                                    steps=steps, batched_gains=True))
 
 
-def simulate_rollout(plant, gains, steps, q0):
-    """The same rollouts as ``vmap(simulate)`` over the gains (the reference path)."""
+def simulate_rollout(plant, steps):
+    """jit: (gains, q0) -> (q_T, qd_T), the same rollouts as ``vmap(simulate)`` over the gains
+    (the reference path)."""
     ref = (jnp.ones(1), jnp.zeros(1), jnp.zeros(1))
 
     def one(g, q):
@@ -91,17 +92,7 @@ def simulate_rollout(plant, gains, steps, q0):
                       state_bound=None)
         return tr.q[-1], tr.qd[-1]
 
-    return jax.jit(jax.vmap(one, in_axes=(PIDGains(0, 0, 0, None), 0)))(gains, q0)
-
-
-def _time(f, *args, repeats=3):
-    jax.block_until_ready(f(*args))
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        best = min(best, time.perf_counter() - t0)
-    return best
+    return jax.jit(jax.vmap(one, in_axes=(PIDGains(0, 0, 0, None), 0)))
 
 
 def discrete_edge(kp, lo=0.0, hi=None, iters=80):
@@ -134,10 +125,11 @@ def run(out, n_kp, n_ki, T):
     gains = PIDGains(jnp.asarray(kp), jnp.asarray(ki), jnp.full(nb, KD), 0.0)
     q0 = jnp.zeros((nb, 1))
 
+    kernel = kernel_rollout(plant, steps)
     t0 = time.perf_counter()
-    qT, qdT, ise3 = (np.asarray(x) for x in kernel_rollout(plant, gains, steps, q0)[:3])
+    qT, qdT, ise3 = (np.asarray(x) for x in kernel(gains, q0)[:3])
     first_s = time.perf_counter() - t0
-    ise1, ise2 = (np.asarray(kernel_rollout(plant, gains, k * third, q0)[2]) for k in (1, 2))
+    ise1, ise2 = (np.asarray(kernel_rollout(plant, k * third)(gains, q0).ise) for k in (1, 2))
     # squared error over the windows [N/3, 2N/3) and [2N/3, N): for the slowest mode their
     # ratio is ρ^(2N/3), so ln(W2 / W1) / (2 h N / 3) estimates its decay rate ln(ρ) / h
     w1, w2 = ise2 - ise1, ise3 - ise2
@@ -189,9 +181,12 @@ def run(out, n_kp, n_ki, T):
     disc_vs_routh = np.abs(edge_disc - edge_routh) / edge_routh
 
     repeats = 3 if nb * steps <= 1e7 else 1
-    timing = dict(kernel_s=_time(lambda g, q: kernel_rollout(plant, g, steps, q), gains, q0, repeats=repeats),
-                  simulate_s=_time(lambda g, q: simulate_rollout(plant, g, steps, q), gains, q0, repeats=repeats))
-    sq = np.asarray(simulate_rollout(plant, gains, steps, q0)[0])[:, 0]
+    sim = simulate_rollout(plant, steps)
+    t0 = time.perf_counter()
+    sq = np.asarray(sim(gains, q0)[0])[:, 0]  # the first call, compiled once
+    timing = dict(simulate_first_call_s=time.perf_counter() - t0,
+                  kernel_s=bench._best_call(kernel, gains, q0, repeats=repeats),
+                  simulate_s=bench._best_call(sim, gains, q0, repeats=repeats))
     both = np.isfinite(qT[:, 0]) & np.isfinite(sq) & (np.abs(sq) < 1e6)
     timing["kernel_vs_simulate_max_rel_q"] = float(np.max((np.abs(sq - qT[:, 0]) / np.maximum(np.abs(sq), 1.0))[both]))
     timing["speedup"] = timing["simulate_s"] / timing["kernel_s"]

@@ -443,17 +443,13 @@ def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_na
     import jax.numpy as jnp
 
     from robjax import fused_rollout, uncertainty
-    from robjax.control import PD, PID, ComputedTorque, PDGains, PIDGains
     from robjax.simulate import DEFAULT_STATE_BOUND, simulate
 
     dtype = jnp.dtype(dtype_name)
     nominal = _robot(robot, dtype)
     n = nominal.dof
     plant = nominal if plants == "nominal" else uncertainty.sample(nominal, monte_carlo_spec(), jax.random.key(7), B)
-    law = {"PD": PD(), "CT": ComputedTorque(nominal), "PID": PID()}[law_name]
-    gains = PDGains(np.full(n, 100.0), np.full(n, 20.0))
-    if law_name == "PID":
-        gains = PIDGains(gains.kp, np.full(n, 10.0), gains.kd)  # _law's
+    law, gains = _law(law_name, nominal, n, dtype)
     qr, ref = _setpoint(n, dtype)
     target = np.asarray(qr)
     if reference == "quintic":
@@ -472,10 +468,9 @@ def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_na
     out = dict(robot=robot, dtype=dtype_name, batch=B, steps=steps, kernel=kernel, plants=plants, law=law_name,
                reference=reference)
     if plants == "monte_carlo":
-        g = jax.tree.map(lambda x: jnp.asarray(x, dtype), gains)
 
         def one(p, q):
-            return simulate(p, law, g, ref, (q, jnp.zeros(n, dtype)), dt=DT, steps=steps, integrator="euler",
+            return simulate(p, law, gains, ref, (q, jnp.zeros(n, dtype)), dt=DT, steps=steps, integrator="euler",
                             state_bound=DEFAULT_STATE_BOUND).q[-1]
 
         sim = jax.jit(lambda q: uncertainty.vmap_samples(lambda pq: one(*pq), (plant, q)))  # unperturbed leaves folded

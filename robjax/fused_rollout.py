@@ -151,21 +151,22 @@ def _gain_fn(name, v, n):
 def _gain_columns(gains, n, B, batched, dtype):
     """(gains with each leaf read per environment replaced by :class:`_GainSlots`, their
     columns (B, k)): a traced leaf (a gain under ``jit`` or being differentiated) is broadcast
-    to every environment, and with ``batched`` every other leaf but a 0-d one has a leading
-    axis of length B (one gain per environment); concrete shared leaves stay as they are
-    (folded in)."""
+    to every environment, and with ``batched`` every leaf but a 0-d one (shared, traced or
+    not) has a leading axis of length B (one gain per environment); concrete shared leaves
+    stay as they are (folded in)."""
     if not (isinstance(gains, tuple) and hasattr(gains, "_fields")):
         return gains, jnp.zeros((B, 0), dtype)  # _controller names the wrong type
     slots, cols, k = {}, [], 0
     for name in gains._fields:
         v = getattr(gains, name)
-        if v is None or is_concrete(v) and (not batched or np.ndim(v) == 0):
-            continue  # shared and concrete: folded in (a 0-d gain cannot carry a batch axis)
+        shared = not batched or np.ndim(v) == 0  # a 0-d gain cannot carry a batch axis
+        if v is None or shared and is_concrete(v):
+            continue  # shared and concrete: folded in
         a = jnp.asarray(v, dtype)
-        if batched and (a.ndim == 0 or a.shape[0] != B):
+        if not shared and a.shape[0] != B:
             raise ValueError(f"gains.{name}: batched_gains=True needs a leading axis of length batch = {B}, "
                              f"got shape {a.shape}")
-        shape = a.shape[1:] if batched else a.shape
+        shape = a.shape if shared else a.shape[1:]
         if shape not in ((), (n,), (n, n)):
             raise ValueError(f"{name} must be a scalar, ({n},) or ({n}, {n}) per environment, got shape {shape}")
         if is_concrete(a) and not np.all(np.isfinite(np.asarray(a))):

@@ -201,6 +201,11 @@ def test_gains_per_environment_and_traced_gains():
         for a, b, what in zip(got, ref, ("q_T", "qd_T", "ISE")):
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=f"{kernel} {what}")
 
+    # under jit every gain is traced, the shared 0-d kb too: it is broadcast, not asked for a batch axis
+    jitted = jax.jit(lambda g: fr.setpoint_rollout(plant, law, g, qr, q0, qd0, dt=DT, steps=T, batched_gains=True,
+                                                   kernel="loop"))(grid)
+    np.testing.assert_allclose(jitted.ise, ref[2], rtol=1e-10)
+
     g0 = PIDGains(jnp.array([100.0, 80.0]), jnp.array(50.0), jnp.array([15.0, 25.0]), jnp.array(2.0))
 
     def loss(g, kernel="pallas"):
