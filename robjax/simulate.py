@@ -303,12 +303,21 @@ def diverged_flag(bad, q, qd, bound):
     return bad if bound is not None else ~within_bound(q, qd, DEFAULT_STATE_BOUND)
 
 
-REMAT_LAW = True
-"""``simulate`` recomputes the control law in the backward pass (``jax.checkpoint``) instead of
-storing its intermediates: a model-based law (computed torque: M(q) and the bias terms,
-unrolled) otherwise stores some 80 small arrays per period, each a kernel in the reverse
-pass's forward loop.  Default job, computed torque on the RX-60, 2 CPU cores: reverse
-launches 110k -> 92k, loss + gradient 43.8 -> 38.2 ms; PID unchanged."""
+REMAT_LAW = None
+"""Whether ``simulate`` recomputes the control law in the backward pass (``jax.checkpoint``)
+instead of storing its intermediates; ``None`` (the default): on the CPU only.  On the CPU a
+model-based law (computed torque: M(q) and the bias terms, unrolled) otherwise stores some 80
+small arrays per period, each a kernel in the reverse pass's forward loop (default job, computed
+torque on the RX-60, 2 CPU cores: reverse launches 110k -> 92k, loss + gradient 43.8 -> 38.2 ms;
+PID unchanged).  On a GPU the recomputed law fuses into the backward loop's kernels, which at
+64 samples run 2.5x slower than storing it (default job, computed torque, reverse mode, H200,
+session 29: 64 samples 88.0 -> 34.5 ms, 9.3 -> 3.6x the loss; 16 samples 25.3 -> 31.2 ms;
+``experiments/results/gpu_reverse_batch_probe_h200_s29.json``).  ``True`` / ``False`` force it."""
+
+
+def remat_law() -> bool:
+    """:data:`REMAT_LAW` resolved for the default backend."""
+    return jax.default_backend() == "cpu" if REMAT_LAW is None else bool(REMAT_LAW)
 
 
 def apply_law(law, gains, state, meas, reference, limit, q, qd):
@@ -540,7 +549,7 @@ def simulate(
         def law_now(gains, s, meas, q, qd):  # the reference may be a function: closed over
             return apply_law(law, gains, s, meas, reference, limit, q, qd)
 
-        tau, s_new, record = (jax.checkpoint(law_now) if REMAT_LAW else law_now)(gains, s, meas, q, qd)
+        tau, s_new, record = (jax.checkpoint(law_now) if remat_law() else law_now)(gains, s, meas, q, qd)
         record = (record, cur, meas.force)
 
         def substep(c, d):

@@ -229,3 +229,15 @@ def test_law_recomputed_in_the_backward_pass_gives_the_stored_gradient(which, mo
     for a, b in zip(jax.tree.leaves(g1), jax.tree.leaves(g0)):
         np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-14)
     assert any(float(jnp.max(jnp.abs(x))) > 0 for x in jax.tree.leaves(g1[0]))
+
+
+def test_remat_law_default_is_the_cpu_only(monkeypatch):
+    """REMAT_LAW = None recomputes the law in the backward pass on the CPU only (on a GPU the
+    recomputed law's fused kernels were 2.5x slower at 64 samples); True / False force it."""
+    import robjax.simulate as sim_mod
+
+    assert sim_mod.REMAT_LAW is None
+    assert sim_mod.remat_law() is (jax.default_backend() == "cpu")
+    for flag in (True, False):
+        monkeypatch.setattr(sim_mod, "REMAT_LAW", flag)
+        assert sim_mod.remat_law() is flag
