@@ -107,7 +107,8 @@ def main(argv=None) -> dict:
     out.update(ise_mean=float(ises.mean()), ise_worst=float(ises.max()), ise_cvar10=cvar)
 
     t0 = time.perf_counter()
-    grad = jax.jit(jax.grad(lambda kp: jnp.mean(jax.vmap(lambda p: ise_of(p, PDGains(kp, gains.kd)))(batch))))(gains.kp)
+    grad = jax.jit(jax.grad(lambda kp: jnp.mean(
+        uncertainty.vmap_samples(lambda p: ise_of(p, PDGains(kp, gains.kd)), batch))))(gains.kp)
     print(f"\n4. d mean-ISE / d K_P = {np.array2string(np.asarray(grad), precision=3)} "
           f"({time.perf_counter() - t0:.1f} s incl. compile)")
     out["dISE_dKP"] = np.asarray(grad).tolist()
