@@ -147,8 +147,11 @@ def closed_loop_poles(plant, law, gains, q_eq, reference=None) -> PoleSummary:
 
 def batched_closed_loop_poles(plants, law, gains, q_eq, reference=None):
     """Closed-loop poles over a batch of plants (leading axis): the distribution of poles and
-    the stable fraction."""
-    summary = jax.vmap(lambda p: closed_loop_poles(p, law, gains, q_eq, reference))(plants)
+    the stable fraction.  The leaves equal in every plant are folded in as constants
+    (:func:`robjax.uncertainty.vmap_samples`)."""
+    from robjax.uncertainty import vmap_samples
+
+    summary = vmap_samples(lambda p: closed_loop_poles(p, law, gains, q_eq, reference), plants)
     return summary, jnp.mean(summary.stable.astype(jnp.result_type(float)))
 
 
