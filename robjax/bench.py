@@ -885,8 +885,8 @@ def ratios(res: dict) -> list[dict]:
                 f"tuning.tune's gradient='auto' takes {tuner} mode here" if tuner else "", upper=True)
     for c in res["compile"]:
         add(f"{c['robot']} PD rollout + gradient first call (s), fast={c['fast_path']}, T={c['steps']}",
-            c["rollout_plus_gradient_first_call_s"], 5.0 if c["fast_path"] else None, "target is an upper bound",
-            upper=True)
+            c["rollout_plus_gradient_first_call_s"], 5.0 if c["fast_path"] and not gpu else None,
+            "target is an upper bound (the issue's CPU target)", upper=True)
     job = res.get("job")
     if job:
         for label in ("cold", "warm"):

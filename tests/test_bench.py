@@ -93,6 +93,8 @@ def test_upper_bound_targets_are_checked_and_printed_as_upper_bounds():
     assert all(r["bound"] == "upper" for r in rows.values())
     targets = [ln.split(" | ")[2] for ln in bench.ratio_table(bench.ratios(res))[2:]]
     assert targets == ["<= 3", "<= 3", "<= 5", "<= 60", "<= 60"], targets
+    on_gpu = {r["name"].split(",")[0]: r for r in bench.ratios(dict(res, env=dict(platform="gpu")))}
+    assert on_gpu["puma560 PD rollout + gradient first call (s)"]["target"] is None  # the bound is the CPU's
 
 
 def test_a_run_cut_short_keeps_what_it_measured(monkeypatch):
