@@ -461,7 +461,7 @@ def measure_fused(robot, dtype_name, B, steps, repeats, plants="nominal", law_na
 
     def ise(kind):
         return jax.jit(lambda q0: fused_rollout.setpoint_rollout(
-            plant, law, gains, target, q0, dt=DT, steps=steps, kernel=kind)[2])
+            plant, law, gains, target, q0, dt=DT, steps=steps, kernel=kind).ise)
 
     q0 = _q0(B, n, dtype)
     f = ise(kernel)

@@ -190,10 +190,10 @@ def _limit_constants(limit, n):
 
 
 def _controller(law, gains, n, dt, pin_trig):
-    """(m, law_step) with ``law_step(q, qd, z, r, g) -> (tau, z_next)`` on scalars, ``z`` the
-    law's m state scalars (zeros at t = 0), ``r`` the reference now (q_d, qd_d, qdd_d and
-    PD + feedforward's tau_ff, lists of n scalars) and ``g`` the gain columns
-    (:func:`_gain_columns`); e = q_d - q, e' = qd_d - qd:
+    """(m, law_step) with ``law_step(q, qd, z, r, e, g) -> (tau, z_next)`` on scalars, ``z``
+    the law's m state scalars (zeros at t = 0), ``r`` the reference now (q_d, qd_d, qdd_d and
+    PD + feedforward's tau_ff, lists of n scalars), e = q_d - q and ``g`` the gain columns
+    (:func:`_gain_columns`); e' = qd_d - qd:
 
     * PD: tau = K_P e + K_D e'; PD + gravity adds the model's g^(q); PD + feedforward the
       model's inverse dynamics along the reference; computed torque
@@ -214,15 +214,14 @@ def _controller(law, gains, n, dt, pin_trig):
     KP, KD = _gain_fn("kp", gains.kp, n), _gain_fn("kd", gains.kd, n)
     model_tau = _model_torque(law, n, pin_trig)
 
-    def law_step(q, qd, z, r, g):
-        qr, qdr, qddr, ff = r
-        e = [s.sub(a, b) for a, b in zip(qr, q)]
+    def law_step(q, qd, z, r, e, g):
+        _, qdr, qddr, ff = r
         ed = [s.sub(a, b) for a, b in zip(qdr, qd)]
         v = [s.add(a, b) for a, b in zip(KP(e, g), KD(ed, g))]
         if isinstance(law, ComputedTorque):
             v = [s.add(a, b) for a, b in zip(qddr, v)]
         if isinstance(law, PDFeedforward):
-            return [s.add(a, b) for a, b in zip(ff, v)], z
+            v = [s.add(a, b) for a, b in zip(ff, v)]
         return model_tau(q, qd, v), z
 
     return 0, law_step
@@ -237,9 +236,9 @@ def _model_torque(law, n, pin_trig):
     _check_model(law, n)
     if isinstance(law, PDFeedforward):
         return lambda q, qd, v: v
-    links, a0 = _unrolled.link_data(law.model)
-    zero = [0.0] * n
     model = law.model
+    links, a0 = _unrolled.link_data(model)
+    zero = [0.0] * n
 
     def tau(q, qd, v):
         kin = _unrolled.kinematics(links, q, pin=pin_trig)
@@ -275,9 +274,8 @@ def _pid_controller(law, gains, n, dt):
 
     measured = kind is PID and law.derivative == "measurement"
 
-    def law_step(q, qd, z, r, g):
-        qr, qdr = r[0], r[1]
-        e = [s.sub(a, b) for a, b in zip(qr, q)]
+    def law_step(q, qd, z, r, e, g):
+        qdr = r[1]
         v = [s.add(a, b) for a, b in zip(KP(e, g), z)] if z else KP(e, g)
         if KD is not None:
             ed = [s.neg(b) for b in qd] if measured else [s.sub(a, b) for a, b in zip(qdr, qd)]
@@ -364,7 +362,7 @@ def _step_fn(plant, varying, n_plant_cols, law, gains, q_ref, dt, pin_trig=True)
         links, a0 = fixed or _unrolled.link_data(p)
         r = reference(k, tabs)
         err = [s.sub(r[0][i], q[i]) for i in range(n)]
-        tau, z = law_step(q, qd, z, r, cols[n_plant_cols:])
+        tau, z = law_step(q, qd, z, r, err, cols[n_plant_cols:])
         kin = _unrolled.kinematics(links, q, pin=pin_trig)
         M = _unrolled.crba(links, kin)
         nb = _unrolled.rnea(links, a0, kin, qd, [0.0] * n)

@@ -30,18 +30,22 @@ def _case(name):
     return plant, kp, kd, qr, q0, qd0
 
 
+def _simulated(plant, law, gains, reference, q, qd):
+    """What the kernel returns, by simulate over T + 1 periods (its last recorded state is the
+    state after T steps): q_T, qd_T, ISE = h sum_k |e_k|^2, peak |e_k| and peak |tau_k|, k < T;
+    ``reference`` an array is a set point."""
+    if not callable(reference):
+        reference = trajectory.setpoint(jnp.asarray(reference))
+    tr = simulate(plant, law, jax.tree.map(jnp.asarray, gains), reference, (q, qd), dt=DT, steps=T + 1,
+                  integrator="euler")
+    e = tr.q_ref[:-1] - tr.q[:-1]
+    return tr.q[-1], tr.qd[-1], jnp.sum(e ** 2) * DT, jnp.max(jnp.abs(e)), jnp.max(jnp.abs(tr.tau[:-1]))
+
+
 def _reference(plant, kp, kd, qr, q0, qd0):
-    """simulate over T + 1 periods: its last recorded state is the state after T steps."""
-    n = plant.dof
-    qr_ = jnp.asarray(qr)
-
-    def one(q, qd):
-        tr = simulate(plant, PD(), PDGains(jnp.asarray(kp), jnp.asarray(kd)), lambda t: (qr_, 0 * qr_, 0 * qr_),
-                      (q, qd), dt=DT, steps=T + 1, integrator="euler")
-        return tr.q[-1], tr.qd[-1], jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
-
-    assert n == q0.shape[1]
-    return jax.jit(jax.vmap(one))(q0, qd0)
+    """:func:`_simulated` PD to the set point ``qr`` per initial state."""
+    assert plant.dof == q0.shape[1]
+    return jax.jit(jax.vmap(lambda q, qd: _simulated(plant, PD(), PDGains(kp, kd), qr, q, qd)))(q0, qd0)
 
 
 @pytest.mark.parametrize("name", list(ARMS))
@@ -99,14 +103,7 @@ def test_batched_plant_equals_simulate_per_sample():
     fixed, varying, cols = fr._split_plant(batch, B)
     assert [name for name, _ in varying] == ["mass", "viscous", "coulomb", "payload_mass"]
     assert cols.shape == (B, 2 + 2 + 4 + 1) and np.ndim(fixed.mass) == 1
-    qr_ = jnp.asarray(qr)
-
-    def one(plant, q, qd):
-        tr = simulate(plant, PD(), PDGains(jnp.asarray(kp), jnp.asarray(kd)), lambda t: (qr_, 0 * qr_, 0 * qr_),
-                      (q, qd), dt=DT, steps=T + 1, integrator="euler")
-        return tr.q[-1], tr.qd[-1], jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
-
-    ref = jax.jit(jax.vmap(one))(batch, q0, qd0)
+    ref = jax.jit(jax.vmap(lambda p, q, qd: _simulated(p, PD(), PDGains(kp, kd), qr, q, qd)))(batch, q0, qd0)
     nominal = _reference(jax.tree.map(lambda x: x[0], batch), kp, kd, qr, q0, qd0)
     assert np.max(np.abs(np.asarray(ref[2]) - np.asarray(nominal[2]))) > 1e-3 * np.max(np.asarray(nominal[2]))
     for kernel in ("loop", "pallas"):  # the loop under jit (the plant's constants must stay folded)
@@ -127,14 +124,7 @@ def test_model_based_laws_against_a_fixed_model_equal_simulate(law_name):
     model = jax.tree.map(lambda x: x[0], batch)  # one draw as the controller's model
     law = {"PDGravity": PDGravity, "ComputedTorque": ComputedTorque}[law_name](model)
     gains = PDGains(np.diag(kp) + 5.0 * np.eye(2)[::-1], kd) if law_name == "ComputedTorque" else PDGains(kp, kd)
-    qr_ = jnp.asarray(qr)
-
-    def one(plant, q, qd):
-        tr = simulate(plant, law, PDGains(jnp.asarray(gains.kp), jnp.asarray(gains.kd)),
-                      lambda t: (qr_, 0 * qr_, 0 * qr_), (q, qd), dt=DT, steps=T + 1, integrator="euler")
-        return tr.q[-1], tr.qd[-1], jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
-
-    ref = jax.jit(jax.vmap(one))(batch, q0, qd0)
+    ref = jax.jit(jax.vmap(lambda p, q, qd: _simulated(p, law, gains, qr, q, qd)))(batch, q0, qd0)
     for kernel in ("loop", "pallas"):
         got = fr.setpoint_rollout(batch, law, gains, qr, q0, qd0, dt=DT, steps=T, kernel=kernel, block=4,
                                   interpret=True)
@@ -159,12 +149,8 @@ def test_pid_family_equals_simulate(name):
     zero at t = 0) and the saturation equal simulate's PID core per sample, kernel and loop."""
     batch, *_, qr, q0, qd0 = _monte_carlo_case()
     law, gains = PID_LAWS[name]
-    qr_ = jnp.asarray(qr)
-
     def one(l, plant, q, qd):
-        tr = simulate(plant, l, jax.tree.map(jnp.asarray, gains), lambda t: (qr_, 0 * qr_, 0 * qr_), (q, qd),
-                      dt=DT, steps=T + 1, integrator="euler")
-        return tr.q[-1], tr.qd[-1], jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
+        return _simulated(plant, l, gains, qr, q, qd)
 
     ref = jax.jit(jax.vmap(functools.partial(one, law)))(batch, q0, qd0)
     if law.limit is not None:  # the limit changes the response: the saturated branch is exercised
@@ -187,12 +173,8 @@ def test_gains_per_environment_and_traced_gains():
     law = pid(limit=8.0, anti_windup="back_calculation")
     grid = PIDGains(np.linspace(50.0, 150.0, B)[:, None] * np.ones(2), np.linspace(10.0, 200.0, B),
                     np.tile(np.array([[15.0, 1.0], [0.0, 25.0]]), (B, 1, 1)), 2.0)  # kb shared
-    qr_ = jnp.asarray(qr)
-
     def one(g, q, qd):
-        tr = simulate(plant, law, g, lambda t: (qr_, 0 * qr_, 0 * qr_), (q, qd), dt=DT, steps=T + 1,
-                      integrator="euler")
-        return tr.q[-1], tr.qd[-1], jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
+        return _simulated(plant, law, g, qr, q, qd)
 
     ref = jax.jit(jax.vmap(one, in_axes=(PIDGains(0, 0, 0, None), 0, 0)))(jax.tree.map(jnp.asarray, grid), q0, qd0)
     for kernel in ("loop", "pallas"):
@@ -245,11 +227,7 @@ def test_trajectory_tracking_equals_simulate(name):
     law, gains = _tracking_laws(jax.tree.map(lambda x: x[0], batch))[name]
 
     def one(reference, plant, q, qd):
-        tr = simulate(plant, law, jax.tree.map(jnp.asarray, gains), reference, (q, qd), dt=DT, steps=T + 1,
-                      integrator="euler")
-        e = tr.q_ref[:-1] - tr.q[:-1]
-        return (tr.q[-1], tr.qd[-1], jnp.sum(e ** 2) * DT, jnp.max(jnp.abs(e)),  # peak error, peak torque
-                jnp.max(jnp.abs(tr.tau[:-1])))
+        return _simulated(plant, law, gains, reference, q, qd)
 
     for reference in (REFERENCE, None):  # None: PD + feedforward's constant tau_ff at a set point
         if reference is None and name != "PDFeedforward":
@@ -277,11 +255,7 @@ def test_trajectory_gradient_through_the_kernel():
     def ref_loss(qf, q):
         ref = trajectory.quintic(jnp.array([0.0, 0.1]), qf, 0.02)
 
-        def one(a, b):
-            tr = simulate(plant, PD(), PDGains(jnp.asarray(kp), jnp.asarray(kd)), ref, (a, b), dt=DT, steps=T + 1,
-                          integrator="euler")
-            return jnp.sum((tr.q_ref[:-1] - tr.q[:-1]) ** 2) * DT
-        return jnp.sum(jax.vmap(one)(q, qd0))
+        return jnp.sum(jax.vmap(lambda a, b: _simulated(plant, PD(), PDGains(kp, kd), ref, a, b)[2])(q, qd0))
 
     qf = jnp.array([0.5, -0.4])
     got, want = jax.grad(loss, (0, 1))(qf, q0), jax.grad(ref_loss, (0, 1))(qf, q0)
