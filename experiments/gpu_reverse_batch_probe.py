@@ -6,7 +6,9 @@ the loss, its reverse-mode gradient and its forward-mode gradient
 (:func:`robjax.bench.measure_tuning_gradient`) at 16 and 64 samples, and the compiled reverse
 pass's kernels (count, the largest fusions by instruction count).  Variants: the law
 recomputed in the backward pass (``simulate.REMAT_LAW = True``, shipped until session 29, when
-this probe ran as ``shipped``); stored (``False``, the GPU default since); the GPU barriers from 3
+this probe ran as ``shipped``; the law unpinned, ``LAW_GPU_PIN_MIN_DOF = None``, as then); stored
+(``False``, the GPU default in session 29; session 30 pins the recomputed law instead:
+``gpu_remat_sweep.py``); the GPU barriers from 3
 joints (``GPU_PIN_MIN_DOF = 3``, the RX-60 pinned as on the CPU).  Session 29 (H200,
 ``results/gpu_reverse_batch_probe_h200_s29.json``): computed torque at 64 samples, reverse 88.0 ms
 recomputed against 34.5 ms stored (9.3x / 3.6x the loss); at 16, 25.3 against 31.2 ms.
@@ -22,7 +24,7 @@ import subprocess
 import sys
 
 VARIANTS = {
-    "remat_law_on": "from robjax import simulate; simulate.REMAT_LAW = True",
+    "remat_law_on": "from robjax import simulate; simulate.REMAT_LAW = True; simulate.LAW_GPU_PIN_MIN_DOF = None",
     "remat_law_off": "from robjax import simulate; simulate.REMAT_LAW = False",
     "gpu_pins_from_3": "from robjax.plants import _unrolled; _unrolled.GPU_PIN_MIN_DOF = 3",
 }

@@ -38,6 +38,7 @@ from robjax import dynamics as dyn
 from robjax import _carry, integrators
 from robjax._checks import require_finite
 from robjax.control.protocol import Measurement, Reference, check_gains
+from robjax.plants import _unrolled
 from robjax._ldlt import solve_spd
 from robjax._pytree import pytree_dataclass, static_field
 
@@ -303,21 +304,29 @@ def diverged_flag(bad, q, qd, bound):
     return bad if bound is not None else ~within_bound(q, qd, DEFAULT_STATE_BOUND)
 
 
-REMAT_LAW = None
+REMAT_LAW = True
 """Whether ``simulate`` recomputes the control law in the backward pass (``jax.checkpoint``)
-instead of storing its intermediates; ``None`` (the default): on the CPU only.  On the CPU a
-model-based law (computed torque: M(q) and the bias terms, unrolled) otherwise stores some 80
-small arrays per period, each a kernel in the reverse pass's forward loop (default job, computed
-torque on the RX-60, 2 CPU cores: reverse launches 110k -> 92k, loss + gradient 43.8 -> 38.2 ms;
-PID unchanged).  On a GPU the recomputed law fuses into the backward loop's kernels, which at
-64 samples run 2.5x slower than storing it (default job, computed torque, reverse mode, H200,
-session 29: 64 samples 88.0 -> 34.5 ms, 9.3 -> 3.6x the loss; 16 samples 25.3 -> 31.2 ms;
-``experiments/results/gpu_reverse_batch_probe_h200_s29.json``).  ``True`` / ``False`` force it."""
+instead of storing its intermediates.  On the CPU a model-based law (computed torque: M(q)
+and the bias terms, unrolled) otherwise stores some 80 small arrays per period, each a kernel
+in the reverse pass's forward loop (default job, computed torque on the RX-60, 2 CPU cores:
+reverse launches 110k -> 92k, loss + gradient 43.8 -> 38.2 ms; PID unchanged).  On a GPU the
+recomputed law is traced with its own pins (:data:`LAW_GPU_PIN_MIN_DOF`).  ``False`` stores it."""
+
+LAW_GPU_PIN_MIN_DOF = 3
+"""Off the CPU, the law recomputed in the backward pass (:data:`REMAT_LAW`) is traced pinning
+its joint trig and model from this many joints on (:func:`robjax.plants._unrolled.gpu_pins_from`;
+the plant keeps :data:`robjax.plants._unrolled.GPU_PIN_MIN_DOF`); ``None``: as the plant.
+Unpinned, XLA:GPU fuses the recomputed law of a 3-joint chain into the backward loop's kernels
+in a way that at 64 samples runs 3x slower.  Default job, computed torque on the RX-60, H100,
+loss + gradient in ms at 16 / 32 / 64 samples (experiments/results/gpu_s30/README.md):
+recomputed, unpinned 27.2 / 26.4 / 91.6; recomputed, law pinned 27.4 / 26.7 / 31.3 (loss
+8.80 / 9.19 / 10.45 against 8.74 / 8.47 / 10.29 unpinned); stored 32.1 / 31.5 / 35.2 (another
+H100, where recomputed unpinned was 25.8 / 25.6 / 88.9)."""
 
 
 def remat_law() -> bool:
-    """:data:`REMAT_LAW` resolved for the default backend."""
-    return jax.default_backend() == "cpu" if REMAT_LAW is None else bool(REMAT_LAW)
+    """:data:`REMAT_LAW` as a bool."""
+    return bool(REMAT_LAW)
 
 
 def apply_law(law, gains, state, meas, reference, limit, q, qd):
@@ -549,7 +558,13 @@ def simulate(
         def law_now(gains, s, meas, q, qd):  # the reference may be a function: closed over
             return apply_law(law, gains, s, meas, reference, limit, q, qd)
 
-        tau, s_new, record = (jax.checkpoint(law_now) if remat_law() else law_now)(gains, s, meas, q, qd)
+        if remat_law():
+            def law_pinned(*a):
+                with _unrolled.gpu_pins_from(LAW_GPU_PIN_MIN_DOF):
+                    return law_now(*a)
+            tau, s_new, record = jax.checkpoint(law_pinned)(gains, s, meas, q, qd)
+        else:
+            tau, s_new, record = law_now(gains, s, meas, q, qd)
         record = (record, cur, meas.force)
 
         def substep(c, d):

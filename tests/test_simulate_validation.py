@@ -231,13 +231,42 @@ def test_law_recomputed_in_the_backward_pass_gives_the_stored_gradient(which, mo
     assert any(float(jnp.max(jnp.abs(x))) > 0 for x in jax.tree.leaves(g1[0]))
 
 
-def test_remat_law_default_is_the_cpu_only(monkeypatch):
-    """REMAT_LAW = None recomputes the law in the backward pass on the CPU only (on a GPU the
-    recomputed law's fused kernels were 2.5x slower at 64 samples); True / False force it."""
+def test_recomputed_law_is_pinned_off_the_cpu_from_law_gpu_pin_min_dof(monkeypatch):
+    """The law is recomputed in the backward pass (REMAT_LAW) and, off the CPU, traced with its
+    joint trig and model behind optimisation barriers from LAW_GPU_PIN_MIN_DOF = 3 joints,
+    while a 3-joint plant stays unpinned (GPU_PIN_MIN_DOF = 4; on an H100 the unpinned
+    recomputed law ran the default job's reverse pass 3x slower at 64 samples).  Checked on
+    CPU by selecting the GPU branch: barriers in the computed-torque rollout's jaxpr only with
+    the law pins on, and the values and gradients equal the CPU branch's."""
     import robjax.simulate as sim_mod
+    from robjax.control import ComputedTorque
+    from robjax.plants import _unrolled
 
-    assert sim_mod.REMAT_LAW is None
-    assert sim_mod.remat_law() is (jax.default_backend() == "cpu")
-    for flag in (True, False):
-        monkeypatch.setattr(sim_mod, "REMAT_LAW", flag)
-        assert sim_mod.remat_law() is flag
+    assert sim_mod.REMAT_LAW is True and sim_mod.remat_law() is True
+    assert sim_mod.LAW_GPU_PIN_MIN_DOF == 3 < _unrolled.GPU_PIN_MIN_DOF
+    arm = planar(3, lengths=[0.5, 0.4, 0.3], masses=[2.0, 1.5, 1.0])
+    ref = trajectory.step(jnp.array([0.4, -0.3, 0.2]))
+    x0 = (jnp.zeros(3), jnp.zeros(3))
+
+    def loss(kp):
+        tr = simulate(arm, ComputedTorque(arm), PDGains(kp, 2 * jnp.sqrt(kp)), ref, x0, dt=1e-3, steps=8)
+        return jnp.sum((tr.q_ref - tr.q) ** 2)
+
+    def value_and_grad():  # a new function each time: traced afresh under the branch selected
+        return jax.jit(jax.value_and_grad(lambda kp: loss(kp)))
+
+    kp = jnp.array([36.0, 49.0, 64.0])
+    want, want_grad = value_and_grad()(kp)
+    barriers = {}
+    with monkeypatch.context() as mp:
+        mp.setattr(jax, "default_backend", lambda: "gpu")
+        for law_pins in (None, 3):
+            mp.setattr(sim_mod, "LAW_GPU_PIN_MIN_DOF", law_pins)
+            barriers[law_pins] = str(jax.make_jaxpr(jax.grad(loss))(kp)).count("optimization_barrier")
+        got, got_grad = value_and_grad()(kp)
+    with _unrolled.gpu_pins_from(3):  # the CPU's pins are the CPU's
+        assert _unrolled.pin_min_dof(_unrolled.PIN_MODEL_MIN_DOF) == _unrolled.PIN_MODEL_MIN_DOF
+    assert barriers[None] == 0 and barriers[3] > 0, barriers
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    np.testing.assert_allclose(got_grad, want_grad, rtol=1e-10, atol=1e-12)
+    assert float(jnp.max(jnp.abs(want_grad))) > 0

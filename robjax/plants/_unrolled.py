@@ -46,6 +46,9 @@ float64, values and gradients, for every plant).
 """
 from __future__ import annotations
 
+import contextlib
+import contextvars
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -200,10 +203,27 @@ job's forward-mode gradient, session 26: 18.7 -> 16.3 ms PID, 16.7 -> 14.0 ms co
 torque; experiments/results/gpu_pins_s27.md)."""
 
 
+_gpu_pin_min_dof = contextvars.ContextVar("gpu_pin_min_dof", default=None)
+
+
+@contextlib.contextmanager
+def gpu_pins_from(dof: int | None):
+    """Code traced inside this context pins from ``dof`` joints on off the CPU instead of
+    :data:`GPU_PIN_MIN_DOF` (``None``: no change); the CPU's pins are unchanged."""
+    token = _gpu_pin_min_dof.set(dof)
+    try:
+        yield
+    finally:
+        _gpu_pin_min_dof.reset(token)
+
+
 def pin_min_dof(cpu_min: int) -> int:
     """The fewest joints a chain needs for :func:`materialize`'s pins on this backend:
-    ``cpu_min`` on CPU, at least :data:`GPU_PIN_MIN_DOF` elsewhere."""
-    return cpu_min if jax.default_backend() == "cpu" else max(cpu_min, GPU_PIN_MIN_DOF)
+    ``cpu_min`` on CPU, at least :data:`GPU_PIN_MIN_DOF` elsewhere (or :func:`gpu_pins_from`'s)."""
+    if jax.default_backend() == "cpu":
+        return cpu_min
+    gpu = _gpu_pin_min_dof.get()
+    return max(cpu_min, GPU_PIN_MIN_DOF if gpu is None else gpu)
 
 
 REUSE_TRIG = True

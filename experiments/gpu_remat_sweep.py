@@ -1,0 +1,95 @@
+"""Which choice of ``simulate.REMAT_LAW`` (recompute the control law in the backward pass, or
+store its intermediates) gives the faster reverse pass on a GPU, against the training batch.
+
+Session 29's probe (``gpu_reverse_batch_probe.py``, H200) measured the default job's computed
+torque at two batches only: recomputing wins at 16 samples (25.3 against 31.2 ms), storing at
+64 (34.5 against 88.0 ms).  This sweep fills in the batches between and beside them, and asks
+whether the GPU barriers from 3 joints (``_unrolled.GPU_PIN_MIN_DOF = 3``, the RX-60 pinned as
+on the CPU), or the recomputed law's alone (``simulate.LAW_GPU_PIN_MIN_DOF = 3``, shipped since),
+remove the recomputed law's slowdown at 64 (session 30, two H100s: results/gpu_s30/README.md).  For each variant, in a fresh process
+(the flags are read at trace time): the default job's loss and its reverse-mode loss + gradient
+(:mod:`tuning.objective`), compiled, then timed in alternation; the compiled reverse pass's
+kernel count.
+
+Usage: python experiments/gpu_remat_sweep.py OUT_DIR [smoke] [VARIANT ...]   (writes
+OUT_DIR/gpu_remat_sweep.json after every variant, atomically; ``smoke``: 4 and 8 samples, to check
+the script on a CPU; the variants named, or all)
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+UNPINNED_LAW = "from robjax import simulate; simulate.LAW_GPU_PIN_MIN_DOF = None\n"
+VARIANTS = {
+    "recompute": UNPINNED_LAW + "simulate.REMAT_LAW = True",
+    "store": UNPINNED_LAW + "simulate.REMAT_LAW = False",
+    "recompute_pins_from_3": UNPINNED_LAW + "simulate.REMAT_LAW = True\n"
+                             "from robjax.plants import _unrolled; _unrolled.GPU_PIN_MIN_DOF = 3",
+    "store_pins_from_3": UNPINNED_LAW + "simulate.REMAT_LAW = False\n"
+                         "from robjax.plants import _unrolled; _unrolled.GPU_PIN_MIN_DOF = 3",
+    # shipped since session 30: the recomputed law alone pinned from 3 joints, the plant from 4
+    "recompute_law_pins_from_3": "from robjax import simulate; simulate.REMAT_LAW = True; "
+                                 "simulate.LAW_GPU_PIN_MIN_DOF = 3",
+}
+
+CHILD = r"""
+import json, time
+import jax
+jax.config.update("jax_enable_x64", True)
+{setup}
+from robjax import bench
+from tuning.objective import make_loss, make_loss_and_grad
+out = []
+for controller, samples in {cases!r}:
+    cfg, prob, axes, n, n_real, args = bench.tuning_job_case(controller, {{"samples": samples}})
+    compiled, compile_s = [], []
+    for fn in (make_loss(prob, axes, n_real), make_loss_and_grad(prob, axes, n, n_real),
+               make_loss_and_grad(prob, axes, n, n_real, mode="forward")):
+        t0 = time.perf_counter()
+        compiled.append(jax.jit(fn).lower(*args).compile())
+        compile_s.append(time.perf_counter() - t0)
+    (fwd, _), (rev, _), (fm, _) = bench._timeit_alternating([(c, args) for c in compiled], repeats=3)
+    out.append(dict(controller=controller, samples=samples, forward_s=fwd, reverse_s=rev,
+                    reverse_over_forward=rev / fwd, forward_mode_s=fm, compile_s=compile_s,
+                    reverse_launches=bench.launch_count(compiled[1].as_text())["launches"]))
+    print("ROW" + json.dumps(out[-1]), flush=True)
+print("JSON" + json.dumps(out))
+"""
+
+
+def main(out_dir, smoke=False, only=None):
+    cases = ([("computed_torque", 4), ("computed_torque", 8)] if smoke else
+             [("computed_torque", b) for b in (16, 32, 64)])
+    res = {"device": None, "variants": {}}
+    try:
+        import jax
+        res["device"] = str(jax.devices()[0].device_kind)
+    except Exception as e:  # noqa: BLE001 - the sweep still runs in its children
+        res["device"] = f"unknown ({e})"
+    for name in only or VARIANTS:
+        setup = VARIANTS[name]
+        run = subprocess.run([sys.executable, "-c", CHILD.format(setup=setup, cases=cases)],
+                             capture_output=True, text=True)
+        line = [x for x in run.stdout.splitlines() if x.startswith("JSON")]
+        rows = [json.loads(x[3:]) for x in run.stdout.splitlines() if x.startswith("ROW")]
+        res["variants"][name] = json.loads(line[-1][4:]) if line else {"rows": rows, "error": run.stderr[-2000:]}
+        for r in rows:
+            print(f"{name:22s} {r['controller']} {r['samples']:4d}: loss {r['forward_s'] * 1e3:7.2f} ms, "
+                  f"loss + gradient {r['reverse_s'] * 1e3:7.2f} ms ({r['reverse_over_forward']:.2f}x), "
+                  f"forward mode {r['forward_mode_s'] * 1e3:7.2f} ms, "
+                  f"reverse launches {r['reverse_launches']}, compile {sum(r['compile_s']):.1f} s", flush=True)
+        if not line:
+            print(name, "failed:", run.stderr[-500:], flush=True)
+        os.makedirs(out_dir, exist_ok=True)
+        tmp = os.path.join(out_dir, "gpu_remat_sweep.json.tmp")
+        with open(tmp, "w") as f:
+            json.dump(res, f, indent=1)
+        os.replace(tmp, os.path.join(out_dir, "gpu_remat_sweep.json"))
+
+
+if __name__ == "__main__":
+    rest = sys.argv[2:]
+    main(sys.argv[1], smoke="smoke" in rest, only=[a for a in rest if a != "smoke"])
