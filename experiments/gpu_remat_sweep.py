@@ -13,7 +13,8 @@ kernel count.
 
 Usage: python experiments/gpu_remat_sweep.py OUT_DIR [smoke] [VARIANT ...]   (writes
 OUT_DIR/gpu_remat_sweep.json after every variant, atomically; ``smoke``: 4 and 8 samples, to check
-the script on a CPU; the variants named, or all)
+the script on a CPU; ``confirm``: computed torque and PID at 16 and 64 samples; the variants
+named, or all)
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ VARIANTS = {
     # shipped since session 30: the recomputed law alone pinned from 3 joints, the plant from 4
     "recompute_law_pins_from_3": "from robjax import simulate; simulate.REMAT_LAW = True; "
                                  "simulate.LAW_GPU_PIN_MIN_DOF = 3",
+    "shipped": "",  # the defaults as committed
 }
 
 CHILD = r"""
@@ -60,8 +62,9 @@ print("JSON" + json.dumps(out))
 """
 
 
-def main(out_dir, smoke=False, only=None):
+def main(out_dir, smoke=False, only=None, confirm=False):
     cases = ([("computed_torque", 4), ("computed_torque", 8)] if smoke else
+             [(c, b) for c in ("computed_torque", "pid") for b in (16, 64)] if confirm else
              [("computed_torque", b) for b in (16, 32, 64)])
     res = {"device": None, "variants": {}}
     try:
@@ -92,4 +95,5 @@ def main(out_dir, smoke=False, only=None):
 
 if __name__ == "__main__":
     rest = sys.argv[2:]
-    main(sys.argv[1], smoke="smoke" in rest, only=[a for a in rest if a != "smoke"])
+    main(sys.argv[1], smoke="smoke" in rest, only=[a for a in rest if a not in ("smoke", "confirm")],
+         confirm="confirm" in rest)
