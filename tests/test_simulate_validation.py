@@ -264,8 +264,13 @@ def test_recomputed_law_is_pinned_off_the_cpu_from_law_gpu_pin_min_dof(monkeypat
             mp.setattr(sim_mod, "LAW_GPU_PIN_MIN_DOF", law_pins)
             barriers[law_pins] = str(jax.make_jaxpr(jax.grad(loss))(kp)).count("optimization_barrier")
         got, got_grad = value_and_grad()(kp)
-    with _unrolled.gpu_pins_from(3):  # the CPU's pins are the CPU's
-        assert _unrolled.pin_min_dof(_unrolled.PIN_MODEL_MIN_DOF) == _unrolled.PIN_MODEL_MIN_DOF
+        assert _unrolled.pin_min_dof(3) == _unrolled.GPU_PIN_MIN_DOF
+        with _unrolled.gpu_pins_from(3):
+            assert _unrolled.pin_min_dof(3) == 3 and _unrolled.pin_min_dof(5) == 5
+        assert _unrolled.pin_min_dof(3) == _unrolled.GPU_PIN_MIN_DOF  # restored on exit
+    if jax.default_backend() == "cpu":
+        with _unrolled.gpu_pins_from(9):  # the CPU's pins are the CPU's
+            assert _unrolled.pin_min_dof(3) == 3
     assert barriers[None] == 0 and barriers[3] > 0, barriers
     np.testing.assert_allclose(got, want, rtol=1e-12)
     np.testing.assert_allclose(got_grad, want_grad, rtol=1e-10, atol=1e-12)
