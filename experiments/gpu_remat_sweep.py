@@ -8,7 +8,8 @@ whether the GPU barriers from 3 joints (``_unrolled.GPU_PIN_MIN_DOF = 3``, the R
 on the CPU), or the recomputed law's alone (``simulate.LAW_GPU_PIN_MIN_DOF = 3``, shipped since),
 remove the recomputed law's slowdown at 64 (session 30, two H100s: results/gpu_s30/README.md).  For each variant, in a fresh process
 (the flags are read at trace time): the default job's loss and its reverse-mode loss + gradient
-(:mod:`tuning.objective`), compiled, then timed in alternation; the compiled reverse pass's
+(:mod:`tuning.objective`), and its forward-mode gradient, timed in alternation by
+:func:`robjax.bench.measure_tuning_gradient`; the compiled reverse pass's
 kernel count.
 
 Usage: python experiments/gpu_remat_sweep.py OUT_DIR [smoke] [VARIANT ...]   (writes
@@ -38,25 +39,18 @@ VARIANTS = {
 }
 
 CHILD = r"""
-import json, time
+import json
 import jax
 jax.config.update("jax_enable_x64", True)
 {setup}
 from robjax import bench
-from tuning.objective import make_loss, make_loss_and_grad
 out = []
 for controller, samples in {cases!r}:
-    cfg, prob, axes, n, n_real, args = bench.tuning_job_case(controller, {{"samples": samples}})
-    compiled, compile_s = [], []
-    for fn in (make_loss(prob, axes, n_real), make_loss_and_grad(prob, axes, n, n_real),
-               make_loss_and_grad(prob, axes, n, n_real, mode="forward")):
-        t0 = time.perf_counter()
-        compiled.append(jax.jit(fn).lower(*args).compile())
-        compile_s.append(time.perf_counter() - t0)
-    (fwd, _), (rev, _), (fm, _) = bench._timeit_alternating([(c, args) for c in compiled], repeats=3)
-    out.append(dict(controller=controller, samples=samples, forward_s=fwd, reverse_s=rev,
-                    reverse_over_forward=rev / fwd, forward_mode_s=fm, compile_s=compile_s,
-                    reverse_launches=bench.launch_count(compiled[1].as_text())["launches"]))
+    g = bench.measure_tuning_gradient(controller, 3, split=False, samples=samples)
+    out.append(dict(controller=controller, samples=samples, forward_s=g["forward_s"], reverse_s=g["reverse_s"],
+                    reverse_over_forward=g["reverse_over_forward"], forward_mode_s=g["forward_mode_s"],
+                    first_call_s=[g["forward_first_call_s"], g["reverse_first_call_s"], g["forward_mode_first_call_s"]],
+                    reverse_launches=g["launches"]["reverse"]))
     print("ROW" + json.dumps(out[-1]), flush=True)
 print("JSON" + json.dumps(out))
 """
@@ -83,7 +77,7 @@ def main(out_dir, smoke=False, only=None, confirm=False):
             print(f"{name:22s} {r['controller']} {r['samples']:4d}: loss {r['forward_s'] * 1e3:7.2f} ms, "
                   f"loss + gradient {r['reverse_s'] * 1e3:7.2f} ms ({r['reverse_over_forward']:.2f}x), "
                   f"forward mode {r['forward_mode_s'] * 1e3:7.2f} ms, "
-                  f"reverse launches {r['reverse_launches']}, compile {sum(r['compile_s']):.1f} s", flush=True)
+                  f"reverse launches {r['reverse_launches']}, first calls {sum(r['first_call_s']):.1f} s", flush=True)
         if not line:
             print(name, "failed:", run.stderr[-500:], flush=True)
         os.makedirs(out_dir, exist_ok=True)

@@ -324,11 +324,6 @@ recomputed, unpinned 27.2 / 26.4 / 91.6; recomputed, law pinned 27.4 / 26.7 / 31
 H100, where recomputed unpinned was 25.8 / 25.6 / 88.9)."""
 
 
-def remat_law() -> bool:
-    """:data:`REMAT_LAW` as a bool."""
-    return bool(REMAT_LAW)
-
-
 def apply_law(law, gains, state, meas, reference, limit, q, qd):
     """One control instant: the reference at ``meas.t`` (broadcast to (n,)), the law's command
     from the (possibly noisy) measurement, the limit.  Returns (tau applied, new law state,
@@ -558,7 +553,7 @@ def simulate(
         def law_now(gains, s, meas, q, qd):  # the reference may be a function: closed over
             return apply_law(law, gains, s, meas, reference, limit, q, qd)
 
-        if remat_law():
+        if REMAT_LAW:
             def law_pinned(*a):
                 with _unrolled.gpu_pins_from(LAW_GPU_PIN_MIN_DOF):
                     return law_now(*a)

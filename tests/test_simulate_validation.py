@@ -242,7 +242,7 @@ def test_recomputed_law_is_pinned_off_the_cpu_from_law_gpu_pin_min_dof(monkeypat
     from robjax.control import ComputedTorque
     from robjax.plants import _unrolled
 
-    assert sim_mod.REMAT_LAW is True and sim_mod.remat_law() is True
+    assert sim_mod.REMAT_LAW is True
     assert sim_mod.LAW_GPU_PIN_MIN_DOF == 3 < _unrolled.GPU_PIN_MIN_DOF
     arm = planar(3, lengths=[0.5, 0.4, 0.3], masses=[2.0, 1.5, 1.0])
     ref = trajectory.step(jnp.array([0.4, -0.3, 0.2]))
