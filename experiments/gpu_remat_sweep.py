@@ -6,7 +6,9 @@ torque at two batches only: recomputing wins at 16 samples (25.3 against 31.2 ms
 64 (34.5 against 88.0 ms).  This sweep fills in the batches between and beside them, and asks
 whether the GPU barriers from 3 joints (``_unrolled.GPU_PIN_MIN_DOF = 3``, the RX-60 pinned as
 on the CPU), or the recomputed law's alone (``simulate.LAW_GPU_PIN_MIN_DOF = 3``, shipped since),
-remove the recomputed law's slowdown at 64 (session 30, two H100s: results/gpu_s30/README.md).  For each variant, in a fresh process
+remove the recomputed law's slowdown at 64 (session 30, two H100s: results/gpu_s30/README.md),
+and whether unrolling the time loop or rematerialising whole periods brings the 16-sample
+reverse pass under 3x its loss (session 31).  For each variant, in a fresh process
 (the flags are read at trace time): the default job's loss and its reverse-mode loss + gradient
 (:mod:`tuning.objective`), and its forward-mode gradient, timed in alternation by
 :func:`robjax.bench.measure_tuning_gradient`; the compiled reverse pass's
@@ -37,6 +39,23 @@ VARIANTS = {
                                  "simulate.LAW_GPU_PIN_MIN_DOF = 3",
     "shipped": "",  # the defaults as committed
 }
+
+
+def _sim_options(**options) -> str:
+    """Setup code giving every tuning problem of the child these simulator options
+    (``simulate``'s ``unroll``, ``checkpoint_every``), set after the problem's construction."""
+    return ("from tuning import cli as _cli\n_build = _cli.build_problem\n"
+            "def _with_options(*a, **k):\n    p = _build(*a, **k)\n"
+            f"    object.__setattr__(p, 'sim', {{**p.sim, **{options!r}}})\n    return p\n"
+            "_cli.build_problem = _with_options")
+
+
+# session 31: the shipped defaults with the time loop unrolled (fewer launches per step in the
+# forward and the transposed loop) or every period rematerialised (a forward sweep storing only
+# the carry)
+VARIANTS.update(unroll_2=_sim_options(unroll=2), unroll_4=_sim_options(unroll=4),
+                remat_periods=_sim_options(checkpoint_every=1),
+                remat_periods_unroll_2=_sim_options(checkpoint_every=1, unroll=2))
 
 CHILD = r"""
 import json
