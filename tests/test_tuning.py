@@ -172,6 +172,25 @@ def test_forward_mode_gradient_equals_reverse_mode(small):
         make_loss_and_grad(small, axes, n, mode="adjoint")
 
 
+def test_unrolled_rollouts_give_the_same_loss_and_gradient(small):
+    """sim={"unroll": 2} (two control periods per loop iteration: on a GPU the reverse pass
+    2.72x instead of 3.15x the loss, experiments/results/gpu_s31) changes the schedule, not
+    the numbers: reverse-mode loss, parts, gradient and count equal unroll 1's to 1e-10; a bad
+    unroll is a ValueError naming it."""
+    from tuning.objective import make_loss_and_grad
+
+    plants, axes, n = small.samples("train")
+    x = params.init_params(small.free, small.gains)
+    lam = jnp.zeros(0)
+    base = jax.jit(make_loss_and_grad(small, axes, n))(x, plants, lam, 10.0)
+    unrolled = small.replace(sim={"unroll": 2})
+    got = jax.jit(make_loss_and_grad(unrolled, axes, n))(x, plants, lam, 10.0)
+    for u, v in zip(jax.tree.leaves(base), jax.tree.leaves(got)):
+        np.testing.assert_allclose(u, v, rtol=1e-10, atol=1e-14)
+    with pytest.raises(ValueError, match="unroll"):
+        small.replace(sim={"unroll": 0})
+
+
 def test_nominal_fields_folded_into_the_rollout_give_the_same_loss_and_gradient():
     """tuning.objective.fold_nominal: the fields a Spec leaves alone come from the nominal
     plant (concrete), the sampled ones from the batch; a callable uncertainty drawing the same

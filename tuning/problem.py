@@ -28,7 +28,7 @@ from tuning import risk as _risk
 from tuning.goals import Constraint, Goal
 
 BACKENDS = ("analytic", "mjx")
-SIM_OPTIONS = ("integrator", "control_every", "torque_limit", "noise", "key", "actuator",
+SIM_OPTIONS = ("integrator", "control_every", "torque_limit", "noise", "key", "actuator", "unroll",
                "record_every", "checkpoint_every")
 
 
@@ -79,7 +79,9 @@ class Problem:
     dt, steps: integration step (s) and number of control periods (static).
     goals: soft :class:`~tuning.goals.Goal` s; constraints: hard :class:`~tuning.goals.Constraint` s.
     free: :mod:`tuning.params` mask (None = every leaf positive per joint; an all-zero leaf fixed).
-    sim: extra options of the simulator (integrator, torque_limit, control_every, ...); with
+    sim: extra options of the simulator (integrator, torque_limit, control_every, unroll, ...;
+      ``unroll=2`` on a GPU: the reverse pass 2.3-2.7x the loss instead of 2.9-3.2x, compiled in
+      twice the time, experiments/results/gpu_s31); with
       ``noise`` and ``key`` each sample and task draws its own noise from ``key``
       (:func:`tuning.objective.sample_key`), the same at every iteration.
     uncertainty: None (nominal only), a robjax.uncertainty.Spec, or a callable
