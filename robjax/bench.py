@@ -572,7 +572,7 @@ def tuning_job_case(controller: str, overrides: dict | None = None):
 
 
 def measure_tuning_gradient(controller: str, repeats: int, split: bool = True, samples: int | None = None,
-                            note: str = "") -> dict:
+                            note: str = "", reverse_unroll: int | None = None, overrides: dict | None = None) -> dict:
     """Reverse-mode cost at the tuning batch size: the default ``robjax-tune`` problem
     (``tuning/configs/default.toml``: RX-60, 16 training samples, 300 RK4 steps) - its loss
     and per-sample gradient (:func:`tuning.objective.make_loss_and_grad`, what
@@ -580,17 +580,22 @@ def measure_tuning_gradient(controller: str, repeats: int, split: bool = True, s
     (:func:`tuning.objective.make_loss`), one device, the three timed in alternation;
     ``split``: with :func:`measure_reverse_split` (``reverse_split``); ``samples``: that many
     training samples instead of the job's (a user's wider Monte Carlo batch); ``note``: added
-    to the row's label."""
+    to the row's label; ``reverse_unroll``: the reverse pass alone rolls out with
+    ``sim={"unroll": U}`` (on a GPU 2 makes it 2.72x the loss instead of 3.15x,
+    experiments/results/gpu_s31), the loss and forward mode as the job; ``overrides``: more
+    :func:`tuning.config.load_tune_config` overrides (a smaller job in the tests)."""
     import jax
 
     from tuning import params as _params
     from tuning.objective import make_loss, make_loss_and_grad
     from tuning.solver import gradient_mode
 
-    cfg, prob, axes, n, n_real, args = tuning_job_case(controller, None if samples is None else {"samples": samples})
+    over = dict(overrides or {}, **({} if samples is None else {"samples": samples}))
+    cfg, prob, axes, n, n_real, args = tuning_job_case(controller, over or None)
     split = measure_reverse_split(prob, axes, n, args, repeats) if split else None
+    reverse_prob = prob if reverse_unroll is None else prob.replace(sim={**prob.sim, "unroll": reverse_unroll})
     compiled, compile_s = [], []
-    for fn in (make_loss(prob, axes, n_real), make_loss_and_grad(prob, axes, n, n_real),
+    for fn in (make_loss(prob, axes, n_real), make_loss_and_grad(reverse_prob, axes, n, n_real),
                make_loss_and_grad(prob, axes, n, n_real, mode="forward")):
         t0 = time.perf_counter()
         compiled.append(jax.jit(fn).lower(*args).compile())
@@ -601,13 +606,14 @@ def measure_tuning_gradient(controller: str, repeats: int, split: bool = True, s
         (best, cs + first, launch_count(c.as_text())["launches"]) for (best, first), cs, c in zip(timed, compile_s, compiled))
     p = _params.count(prob.free, prob.gains)
     job = ("robjax-tune default" if samples is None else f"robjax-tune default, {samples} samples") + note
+    job += "" if reverse_unroll is None else f", reverse pass unroll {reverse_unroll}"
     return dict(robot=f"{cfg['plant']} {controller} ({job})", batch=n, steps=prob.steps,
                 n_params=p, forward_s=fwd, reverse_s=rev, forward_mode_s=fm,
                 reverse_over_forward=rev / fwd, forward_mode_over_forward=fm / fwd,
                 tuner_mode=gradient_mode("auto", p), forward_first_call_s=fwd_first,
                 reverse_first_call_s=rev_first, forward_mode_first_call_s=fm_first,
                 launches=dict(forward=fwd_n, reverse=rev_n, forward_mode=fm_n),
-                launches_reverse_over_forward=rev_n / max(fwd_n, 1),
+                launches_reverse_over_forward=rev_n / max(fwd_n, 1), reverse_unroll=reverse_unroll or 1,
                 **({} if split is None else dict(reverse_split=split)))
 
 
@@ -1266,10 +1272,15 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
                 log(f"gradients {robot}: rev/fwd {g['reverse_over_forward']:.2f}, fwd-mode/fwd {g['forward_mode_over_forward']:.2f}")
         # the job as shipped, then a wider Monte Carlo batch of the same problem (on 2 CPU cores
         # its backward loops no longer fit robjax._xla_flags.SMALL_LOOP_BYTES: see that module)
-        jobs = [] if quick else [(c, s) for s in (None, cfg["tuning_wide_samples"]) for c in ("computed_torque", "pid")]
-        for controller, samples in jobs:
-            key = f"tuning gradient {controller}" + ("" if samples is None else f" {samples} samples")
-            g = attempt(key, lambda: measure_tuning_gradient(controller, cfg["repeats"], split=samples is None, samples=samples))
+        # on a GPU also the reverse pass unrolled twice (experiments/results/gpu_s31; slower on CPU)
+        jobs = [] if quick else [(c, s, None) for s in (None, cfg["tuning_wide_samples"]) for c in ("computed_torque", "pid")]
+        jobs += [(c, s, 2) for s in (None, cfg["tuning_wide_samples"]) for c in ("computed_torque", "pid")
+                 if jobs and res["env"]["platform"] != "cpu"]
+        for controller, samples, unroll in jobs:
+            key = (f"tuning gradient {controller}" + ("" if samples is None else f" {samples} samples")
+                   + ("" if unroll is None else f" reverse unroll {unroll}"))
+            g = attempt(key, lambda: measure_tuning_gradient(controller, cfg["repeats"], split=samples is None and unroll is None,
+                                                             samples=samples, reverse_unroll=unroll))
             if g:
                 res["gradients"].append(g)
                 log(f"tuning gradient {g['robot']}: rev/fwd {g['reverse_over_forward']:.2f}, "

@@ -128,3 +128,17 @@ def test_reverse_split_times_both_sweeps_and_stores_residuals_linear_in_the_hori
             _, sweep, _, (xs, plants) = reverse_sweeps(prob, axes, n, args)
             size[steps] = residual_bytes(sweep(xs, plants)[1])
     assert size[30] - size[20] == size[20] - size[10] > 0, size
+
+
+def test_tuning_gradient_row_with_the_reverse_pass_unrolled():
+    """measure_tuning_gradient(reverse_unroll=2) on a tiny default job (PID, 2 samples, 20
+    steps): the row names the unrolled reverse pass, records it, and its ratios are finite; the
+    loss and forward mode keep the job's rollout (the bench's GPU-only row, gpu_s31)."""
+    from robjax.bench import measure_tuning_gradient
+
+    tiny = {"samples": 2, "trajectory": {"steps": 20}}
+    g = measure_tuning_gradient("pid", 1, split=False, reverse_unroll=2, overrides=tiny)
+    assert "reverse pass unroll 2" in g["robot"] and g["reverse_unroll"] == 2 and g["batch"] == 2 and g["steps"] == 20
+    for k in ("forward_s", "reverse_s", "forward_mode_s", "reverse_over_forward"):
+        assert math.isfinite(g[k]) and g[k] > 0, (k, g)
+    assert g["reverse_over_forward"] == g["reverse_s"] / g["forward_s"] and "reverse_split" not in g
