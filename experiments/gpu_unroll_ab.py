@@ -2,7 +2,7 @@
 in one process (session 31).
 
 ``gpu_remat_sweep.py`` (one process per variant) found on an H200 that ``unroll=2`` in the
-rollouts' ``lax.scan`` makes the reverse pass 13-19 % faster but the 64-sample loss 29 %
+rollouts' ``lax.scan`` makes the reverse pass 13-23 % faster but the 64-sample loss 27-29 %
 slower, and doubles compile times.  Here, per controller and training batch, one process
 compiles the loss (``unroll=1``), the reverse-mode loss + gradient at ``unroll=1`` and at
 ``unroll=2``, and the forward-mode gradient (what ``robjax-tune`` uses on a GPU for few

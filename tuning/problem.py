@@ -80,8 +80,9 @@ class Problem:
     goals: soft :class:`~tuning.goals.Goal` s; constraints: hard :class:`~tuning.goals.Constraint` s.
     free: :mod:`tuning.params` mask (None = every leaf positive per joint; an all-zero leaf fixed).
     sim: extra options of the simulator (integrator, torque_limit, control_every, unroll, ...;
-      ``unroll=2`` on a GPU: the reverse pass 2.3-2.7x the loss instead of 2.9-3.2x, compiled in
-      twice the time, experiments/results/gpu_s31); with
+      ``unroll=2`` on a GPU: the reverse pass 13-23 % faster, 2.3-2.7x the unroll-1 loss against
+      2.9-3.2x, but the 64-sample loss 27 % slower and compiles twice as long,
+      experiments/results/gpu_s31); with
       ``noise`` and ``key`` each sample and task draws its own noise from ``key``
       (:func:`tuning.objective.sample_key`), the same at every iteration.
     uncertainty: None (nominal only), a robjax.uncertainty.Spec, or a callable
