@@ -1274,8 +1274,8 @@ def run(quick: bool = False, log=print, save=lambda res: None, sections=SECTIONS
         # its backward loops no longer fit robjax._xla_flags.SMALL_LOOP_BYTES: see that module)
         # on a GPU also the reverse pass unrolled twice (experiments/results/gpu_s31; slower on CPU)
         jobs = [] if quick else [(c, s, None) for s in (None, cfg["tuning_wide_samples"]) for c in ("computed_torque", "pid")]
-        jobs += [(c, s, 2) for s in (None, cfg["tuning_wide_samples"]) for c in ("computed_torque", "pid")
-                 if jobs and res["env"]["platform"] != "cpu"]
+        if jobs and res["env"]["platform"] != "cpu":
+            jobs += [(c, s, 2) for c, s, _ in list(jobs)]
         for controller, samples, unroll in jobs:
             key = (f"tuning gradient {controller}" + ("" if samples is None else f" {samples} samples")
                    + ("" if unroll is None else f" reverse unroll {unroll}"))
