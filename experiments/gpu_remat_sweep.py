@@ -26,6 +26,8 @@ import os
 import subprocess
 import sys
 
+from _common import write_json  # puts the repo root on sys.path
+
 UNPINNED_LAW = "from robjax import simulate; simulate.LAW_GPU_PIN_MIN_DOF = None\n"
 VARIANTS = {
     "recompute": UNPINNED_LAW + "simulate.REMAT_LAW = True",
@@ -43,10 +45,10 @@ VARIANTS = {
 
 def _sim_options(**options) -> str:
     """Setup code giving every tuning problem of the child these simulator options
-    (``simulate``'s ``unroll``, ``checkpoint_every``), set after the problem's construction."""
+    (``simulate``'s ``unroll``, ``checkpoint_every``), through ``Problem.replace``."""
     return ("from tuning import cli as _cli\n_build = _cli.build_problem\n"
             "def _with_options(*a, **k):\n    p = _build(*a, **k)\n"
-            f"    object.__setattr__(p, 'sim', {{**p.sim, **{options!r}}})\n    return p\n"
+            f"    return p.replace(sim={{**p.sim, **{options!r}}})\n"
             "_cli.build_problem = _with_options")
 
 
@@ -100,10 +102,7 @@ def main(out_dir, smoke=False, only=None, confirm=False):
         if not line:
             print(name, "failed:", run.stderr[-500:], flush=True)
         os.makedirs(out_dir, exist_ok=True)
-        tmp = os.path.join(out_dir, "gpu_remat_sweep.json.tmp")
-        with open(tmp, "w") as f:
-            json.dump(res, f, indent=1)
-        os.replace(tmp, os.path.join(out_dir, "gpu_remat_sweep.json"))
+        write_json(os.path.join(out_dir, "gpu_remat_sweep.json"), res)
 
 
 if __name__ == "__main__":

@@ -6,18 +6,18 @@ rollouts' ``lax.scan`` makes the reverse pass 13-23 % faster but the 64-sample l
 slower, and doubles compile times.  Here, per controller and training batch, one process
 compiles the loss (``unroll=1``), the reverse-mode loss + gradient at ``unroll=1`` and at
 ``unroll=2``, and the forward-mode gradient (what ``robjax-tune`` uses on a GPU for few
-gains), times them in alternation (:func:`robjax.bench._timeit_alternating`) and records each
-first call (compile included).
+gains), times them in alternation (:func:`robjax.bench._timeit_alternating`, which also
+records each first call, compile included).
 
 Usage: python experiments/gpu_unroll_ab.py OUT_DIR [smoke]   (writes OUT_DIR/gpu_unroll_ab.json
 after every case, atomically; ``smoke``: 4 samples, to check the script on a CPU)
 """
 from __future__ import annotations
 
-import json
 import os
 import sys
-import time
+
+from _common import write_json  # puts the repo root on sys.path
 
 
 def case(controller, samples, repeats=5):
@@ -26,25 +26,16 @@ def case(controller, samples, repeats=5):
     from robjax import bench
     from tuning.objective import make_loss, make_loss_and_grad
 
-    fns, labels = [], []
-    for unroll in (1, 2):
-        cfg, prob, axes, n, n_real, args = bench.tuning_job_case(controller, {"samples": samples})
-        object.__setattr__(prob, "sim", {**prob.sim, "unroll": unroll})
-        if unroll == 1:
-            fns += [make_loss(prob, axes, n_real), make_loss_and_grad(prob, axes, n, n_real, mode="forward")]
-            labels += ["loss", "forward_mode"]
-        fns.append(make_loss_and_grad(prob, axes, n, n_real))
-        labels.append(f"reverse_unroll_{unroll}")
-    compiled, first = [], {}
-    for label, fn in zip(labels, fns):
-        t0 = time.perf_counter()
-        c = jax.jit(fn).lower(*args).compile()
-        jax.block_until_ready(c(*args))
-        first[label] = time.perf_counter() - t0
-        compiled.append(c)
-    timed = bench._timeit_alternating([(c, args) for c in compiled], repeats=repeats)
+    cfg, prob, axes, n, n_real, args = bench.tuning_job_case(controller, {"samples": samples})
+    unrolled = prob.replace(sim={**prob.sim, "unroll": 2})
+    fns = dict(loss=make_loss(prob, axes, n_real), forward_mode=make_loss_and_grad(prob, axes, n, n_real, mode="forward"),
+               reverse_unroll_1=make_loss_and_grad(prob, axes, n, n_real),
+               reverse_unroll_2=make_loss_and_grad(unrolled, axes, n, n_real))
+    labels = list(fns)
+    timed = bench._timeit_alternating([(jax.jit(fn), args) for fn in fns.values()], repeats=repeats)
     row = dict(controller=controller, samples=samples, device=str(jax.devices()[0].device_kind),
-               first_call_s=first, **{f"{k}_s": best for k, (best, _) in zip(labels, timed)})
+               first_call_s={k: first for k, (_, first) in zip(labels, timed)},
+               **{f"{k}_s": best for k, (best, _) in zip(labels, timed)})
     for k in labels[1:]:
         row[f"{k}_over_loss"] = row[f"{k}_s"] / row["loss_s"]
     return row
@@ -64,10 +55,7 @@ def main(out_dir, smoke=False):
               f"{r['forward_mode_s'] * 1e3:6.2f} ({r['forward_mode_over_loss']:.2f}x); first calls "
               + ", ".join(f"{k} {v:.1f} s" for k, v in r["first_call_s"].items()), flush=True)
         os.makedirs(out_dir, exist_ok=True)
-        tmp = os.path.join(out_dir, "gpu_unroll_ab.json.tmp")
-        with open(tmp, "w") as f:
-            json.dump(rows, f, indent=1)
-        os.replace(tmp, os.path.join(out_dir, "gpu_unroll_ab.json"))
+        write_json(os.path.join(out_dir, "gpu_unroll_ab.json"), rows)
 
 
 if __name__ == "__main__":
