@@ -40,12 +40,15 @@
 #                                                      then the GPU tests not yet run on a card (~450 s)
 #   bash experiments/gpu_session.sh OUT_DIR pidmap     the PID Routh map (pid_stability_map.py: 16384 gain pairs in one
 #                                                      kernel call), then gpu_montecarlo_kernel.py's PID and tracking rows (~200 s)
+#   bash experiments/gpu_session.sh OUT_DIR pumarev    the Puma 560 gradient row's reverse pass as shipped, with the
+#                                                      tangent's RNEA behind barriers and unrolled twice
+#                                                      (gpu_puma_reverse_ab.py), then the whole gradients section (~420 s)
 #   bash experiments/gpu_session.sh OUT_DIR install    the wheels and the checks only
 set -u
 OUT=${1:?usage: gpu_session.sh OUT_DIR [followup]}
 MODE=${2:-all}
 case "$MODE" in  # an unknown mode must not fall through to the ~420 s "all"
-  all|followup|fused|gradients|gradients_short|refresh|minimal|batchprobe|compact|pinab|pindof|loops|montecarlo|pidmap|verify|install) ;;
+  all|followup|fused|gradients|gradients_short|refresh|minimal|batchprobe|compact|pinab|pindof|loops|montecarlo|pidmap|pumarev|verify|install) ;;
   *) echo "gpu_session.sh: unknown mode '$MODE'" >&2; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
@@ -87,6 +90,11 @@ elif [ "$MODE" = montecarlo ]; then
 elif [ "$MODE" = pidmap ]; then
   timeout 150 python3 experiments/pid_stability_map.py --out "$OUT/pid_stability_map" 2>&1 | grep -v -i warn | tee "$OUT/pid_stability_map.txt"
   timeout 120 python3 experiments/gpu_montecarlo_kernel.py "$OUT" new 2>&1 | grep -v -i warn | tee "$OUT/gpu_montecarlo_kernel.txt"
+elif [ "$MODE" = pumarev ]; then
+  # session 32: the Puma 560 row (batch 256) has missed reverse <= 3x forward on every GPU run since
+  # the barriers (3.18-3.26); the gradients section needs ~300 s to reach its unrolled rows
+  timeout 120 python3 experiments/gpu_puma_reverse_ab.py "$OUT" puma560 256 2>&1 | grep -v -i warn | tee "$OUT/gpu_puma_reverse_ab.txt"
+  timeout 330 python3 -m robjax.bench --sections gradients --budget-s 300 --out "$OUT" --tag gpu8_gradients
 elif [ "$MODE" = pinab ]; then
   timeout 400 python3 experiments/gpu_pin_ab.py "$OUT" 2>&1 | grep -v -i warn | tee "$OUT/gpu_pin_ab.txt"
 elif [ "$MODE" = minimal ]; then
