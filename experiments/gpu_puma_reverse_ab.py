@@ -1,10 +1,12 @@
 """The bench's Puma 560 gradient row (PD, float32, batch 256, 200 steps; issue 13: reverse-mode
 gradient <= 3x the forward rollout) on a GPU, in one process, timed in alternation: the forward
 loss, the reverse pass as shipped, with the forward-dynamics tangent's RNEA branch points behind
-optimisation barriers (``_unrolled.PIN_RNEA_DOF`` widened to 6 joints, the pins as
-``_unrolled.materialize``: on a GPU a barrier, where the shipped tangent has none), and with the
+optimisation barriers (``_unrolled.PIN_RNEA_DOF`` widened to chains of up to 7 joints, the pins
+as ``_unrolled.materialize``: on a GPU a barrier, where the shipped tangent has none; on a CPU a
+division, as the 3-4 joint chains' shipped pins), and with the
 time loop unrolled twice (``simulate(unroll=2)``); each variant's loss and gradient against the
-shipped one's (largest relative difference: the same numbers, rounding aside).  Writes
+shipped one's (largest relative difference: the same numbers, rounding aside), and the pins in
+each compiled program (divisions and optimisation barriers in its HLO).  Writes
 OUT/gpu_puma_reverse_ab.json.
 
     python experiments/gpu_puma_reverse_ab.py OUT [robot] [batch] [steps]
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import sys
 import time
 
@@ -29,6 +32,11 @@ def tangent_barriers():
         yield
     finally:
         _unrolled.PIN_RNEA_DOF, _unrolled.materialize_on_cpu = saved
+
+
+def pins(hlo: str) -> int:
+    """Divisions and optimisation barriers in a compiled program's HLO text."""
+    return sum(len(re.findall(rf"\b{op}\(", hlo)) for op in ("divide", "opt-barrier"))
 
 
 def main(argv):
@@ -65,7 +73,8 @@ def main(argv):
     timed = bench._timeit_alternating([(c, (s0,)) for c in compiled.values()], repeats=3)
     fwd = timed[0][0]
     rows = [dict(case=name, run_s=best, over_forward=best / fwd, compile_s=compile_s[name],
-                 max_rel_diff_to_shipped=rel_diff(name)) for name, (best, _) in zip(compiled, timed)]
+                 max_rel_diff_to_shipped=rel_diff(name), hlo_pins=pins(compiled[name].as_text()))
+            for name, (best, _) in zip(compiled, timed)]
     for r in rows:
         print(f"{r['case']}: {r['run_s'] * 1e3:.2f} ms ({r['over_forward']:.2f}x the forward)", flush=True)
     write_json(os.path.join(out, "gpu_puma_reverse_ab.json"),
