@@ -9,7 +9,10 @@ shipped one's (largest relative difference: the same numbers, rounding aside), a
 each compiled program (divisions and optimisation barriers in its HLO).  Writes
 OUT/gpu_puma_reverse_ab.json.
 
-    python experiments/gpu_puma_reverse_ab.py OUT [robot] [batch] [steps]
+    python experiments/gpu_puma_reverse_ab.py OUT [robot] [batch] [steps] [variants]
+
+``variants``: a comma list from ``barriers,unroll2`` (default both; the forward loss and the
+shipped reverse pass are always timed).
 """
 from __future__ import annotations
 
@@ -20,6 +23,9 @@ import sys
 import time
 
 from _common import write_json  # puts the repo root on sys.path
+
+
+VARIANTS = ("barriers", "unroll2")
 
 
 @contextlib.contextmanager
@@ -49,11 +55,15 @@ def main(argv):
     robot = argv[1] if len(argv) > 1 else "puma560"
     B = int(argv[2]) if len(argv) > 2 else 256
     steps = int(argv[3]) if len(argv) > 3 else 200
+    variants = (argv[4] if len(argv) > 4 else ",".join(VARIANTS)).split(",")
+    if set(variants) - set(VARIANTS):
+        raise SystemExit(f"variants: unknown {sorted(set(variants) - set(VARIANTS))}; choose from {VARIANTS}")
     loss, s0 = bench._tuning(robot, B, steps)
-    loss_u2, _ = bench._tuning(robot, B, steps, unroll=2)
-    cases = {"forward": (loss, contextlib.nullcontext), "reverse": (jax.value_and_grad(loss), contextlib.nullcontext),
-             "reverse, tangent barriers": (jax.value_and_grad(loss), tangent_barriers),
-             "reverse, unroll 2": (jax.value_and_grad(loss_u2), contextlib.nullcontext)}
+    cases = {"forward": (loss, contextlib.nullcontext), "reverse": (jax.value_and_grad(loss), contextlib.nullcontext)}
+    if "barriers" in variants:
+        cases["reverse, tangent barriers"] = (jax.value_and_grad(loss), tangent_barriers)
+    if "unroll2" in variants:
+        cases["reverse, unroll 2"] = (jax.value_and_grad(bench._tuning(robot, B, steps, unroll=2)[0]), contextlib.nullcontext)
     compiled, compile_s = {}, {}
     for name, (fn, ctx) in cases.items():
         t0 = time.perf_counter()
